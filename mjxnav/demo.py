@@ -56,22 +56,25 @@ def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
   n_steps = 5
   meta = hier.build_meta_env(ENV, low, n_steps, env_kwargs={'random_start_fraction': 0.5})
   meta_dir = out / 'meta'
-  steps = 4_096 if quick else 24_576
+  steps = 2_048 if quick else 12_288
   t0 = time.perf_counter()
-  res = runner.train(meta, out_dir=meta_dir, resume=True, time_limit_s=150 if not quick else 60,
-                     overrides=[f'total_steps={steps}', 'num_envs=64', 'burn_in=1024',
-                                'replay_size=16384', 'batch_size=64',
+  # A smaller network than the paper's (same layout: 3 conv + 2 dense, dueling) keeps
+  # the CPU demo within minutes; the GPU runs use the paper-sized one.
+  res = runner.train(meta, out_dir=meta_dir, resume=True, time_limit_s=90 if not quick else 30,
+                     overrides=[f'total_steps={steps}', 'num_envs=32', 'burn_in=512',
+                                'replay_size=8192', 'batch_size=32',
                                 'updates_per_iteration=1', 'iterations_per_chunk=32',
-                                'epsilon_decay_steps=8192', 'target_update_period=100',
-                                'learning_rate=0.0005', 'eval_every=8192',
-                                'eval_episodes=32', 'discount_mode=smdp'])
+                                'epsilon_decay_steps=4096', 'target_update_period=100',
+                                'learning_rate=0.0005', 'eval_every=100000',
+                                'eval_episodes=16', 'discount_mode=smdp',
+                                'conv_features=16,32,32', 'hidden=128'])
   import json
   (meta_dir / 'meta_env.json').write_text(json.dumps(meta.spec, indent=1))
   print(f'meta-policy: {res.env_steps:,} meta-steps in {time.perf_counter() - t0:.0f} s')
 
   # 4. The table and the activation map.
   rec = evaluation.eval_table(ENV, low, str(meta_dir), str(out / 'table'), n_steps=n_steps,
-                              episodes=64 if quick else 256, video=False)
+                              episodes=32 if quick else 128, video=False)
   wall = time.perf_counter() - t_start
   print(f'\ndemo done in {wall:.0f} s: {out}/course.png, {out}/table/table.md, '
         f'{out}/table/activation_map.png')

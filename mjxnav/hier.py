@@ -308,15 +308,21 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
   kt = min(keep_traces, padded // n_dev)
   steps = int(max_meta_steps or meta_env.episode_length)
   names = tuple(selectors)
+  branches = [lambda o, i, k, f=selectors[n]: jnp.asarray(f(o, i, k), jnp.int32) for n in names]
 
-  def episode(select, key):
+  def select(which, obs, info, key):
+    # One compiled episode serves every selector (a switch, not a copy per selector:
+    # compile time stays that of one).
+    return jax.lax.switch(which, branches, obs, info, key)
+
+  def episode(which, key):
     k_reset, k_run = jax.random.split(key)
     state = meta_env.reset(k_reset)
 
     def body(carry, k):
       state, done, ret, length, coll, succ = carry
       k_sel, k_step = jax.random.split(k)
-      a = select(state.obs, state.info, k_sel)
+      a = select(which, state.obs, state.info, k_sel)
       state = state.replace(info={**state.info, 'rng': k_step})
       nxt = meta_env.step(state, a)
       alive = 1.0 - done
@@ -336,10 +342,14 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
     return ret, succ, length, coll, xy.reshape(-1, 2), active.reshape(-1), region.reshape(-1)
 
   def shard(keys):
+    # Every selector plays the same episodes (the same keys): paired comparisons.
+    n_sel, n_ep = len(names), keys.shape[0]
+    which = jnp.repeat(jnp.arange(n_sel, dtype=jnp.int32), n_ep)
+    res = jax.vmap(episode)(which, jnp.tile(keys, (n_sel, 1)))
+    res = jax.tree.map(lambda x: x.reshape((n_sel, n_ep) + x.shape[1:]), res)
     out = {}
-    for name in names:
-      res = jax.vmap(lambda k, s=selectors[name]: episode(s, k))(keys)
-      ret, succ, length, coll, xy, active, region = res
+    for j, name in enumerate(names):
+      ret, succ, length, coll, xy, active, region = (x[j] for x in res)
       out[name] = (ret, succ, length, coll, xy[:kt], active[:kt], region[:kt])
     return out
 

@@ -227,8 +227,6 @@ def test_bad_input_in_a_real_process(case, dirs, tmp_path):
   _check_one_line(argv[0], res.stderr, pattern)
 
 
-@pytest.mark.xfail(reason='the check belongs to multi-device sharding, which another '
-                          'branch is adding; today one device trains all envs', strict=False)
 def test_num_envs_not_divisible_by_devices(tmp_path):
   res = rc.cli(['train', '--env', 'probe-constant', '--out', tmp_path / 'r', '--no-progress',
                 '--num-envs', '3', '--steps', '30', '--set', 'iterations_per_chunk=10',
@@ -236,4 +234,5 @@ def test_num_envs_not_divisible_by_devices(tmp_path):
                 '--set', 'mlp_features=8', '--set', 'hidden=8', '--set', 'eval_episodes=4'],
                XLA_FLAGS='--xla_force_host_platform_device_count=2')
   assert res.returncode == 2, res.stdout + res.stderr
-  _check_one_line('train', res.stderr, r'num_envs .*3.* divisible .* 2 devices')
+  _check_one_line('train', res.stderr,
+                  r'num_envs \(3\) must be divisible by the number of devices \(2\)')
