@@ -101,6 +101,9 @@ COURSES = {
     'tiny': CourseSpec('tiny', (Block(0, 'straight', 6),)),
     'tiny-compound': CourseSpec('tiny-compound', (
         Block(0, 'straights', 4), Block(1, 'winding', 4), Block(0, 'straights', 4))),
+    # Wider corridors (1 m cells) with room to dodge moving obstacles (envs/dynamic.py).
+    'dynamic': CourseSpec('dynamic', (Block(0, 'straights', 16),), cell_size=1.0),
+    'tiny-dynamic': CourseSpec('tiny-dynamic', (Block(0, 'straight', 5),), cell_size=1.0),
 }
 
 

@@ -17,6 +17,8 @@ policy-activation maps).
 Meta-policies ("selectors") map (obs, info, key) to a policy index:
   - `greedy_selector(q_apply, params)`: a learned DQN meta-policy;
   - `region_selector(table)`: the hand-crafted baseline (ground-truth region -> policy);
+  - `threshold_selector(key, threshold, below, above)`: a hand-crafted switch on a
+    privileged scalar of `info` (e.g. the distance to the nearest moving obstacle);
   - `constant_selector(i)`: one low-level policy alone.
 `evaluate` runs several selectors over many episodes in one jitted sweep.
 """
@@ -94,16 +96,20 @@ class MetaEnv(brax_base.Env):
 
   State: `pipeline_state` is the low-level env's State; `obs` its observation;
   `info` copies the low-level info (xy, progress, region, success, collision, fault,
-  end_bootstraps) at the end of the meta-step, plus
+  end_bootstraps, and the keys the env lists in `meta_info_keys`, e.g. privileged
+  inputs of a hand-crafted selector) at the end of the meta-step, plus
     pstates   the low-level policy state(s),
     duration  int32 (): low-level steps run in this meta-step (<= N),
     active    int32 (): the policy that ran,
     trace     {'xy': (N, 2), 'region': (N,), 'alive': (N,)} per low-level step
-              (and 'obs' (N, *obs_shape) with `trace_obs=True`, for videos).
+              (and 'obs' (N, *obs_shape) with `trace_obs=True`, for videos; and
+              'info': {k: (N, ...)} of the low-level info keys in `trace_info`, as
+              they were when each step was taken, like 'obs').
   """
 
   def __init__(self, env, policies: Sequence[LowLevelPolicy], n_steps: int,
-               share_state: bool | None = None, trace_obs: bool = False):
+               share_state: bool | None = None, trace_obs: bool = False,
+               trace_info: Sequence[str] = ()):
     if n_steps < 1:
       raise ConfigError(f'the meta-step length N must be >= 1, got {n_steps}')
     if not policies:
@@ -113,6 +119,8 @@ class MetaEnv(brax_base.Env):
     self.n_steps = int(n_steps)
     self.num_actions = len(self.policies)
     self.trace_obs = bool(trace_obs)
+    self.trace_info = tuple(trace_info)
+    self.meta_info_keys = tuple(getattr(env, 'meta_info_keys', ()))
     low_len = getattr(env, 'episode_length', 1000)
     self.episode_length = int(math.ceil(low_len / self.n_steps))
     key = jax.random.PRNGKey(0)
@@ -162,8 +170,9 @@ class MetaEnv(brax_base.Env):
     return tuple(p.init(k) for p, k in zip(self.policies, keys))
 
   def _meta_info(self, inner: State, pstates, duration, active, trace) -> dict:
-    info = {k: inner.info[k] for k in ('xy', 'progress', 'region', 'success', 'collision',
-                                       'fault', 'end_bootstraps') if k in inner.info}
+    keys = ('xy', 'progress', 'region', 'success', 'collision', 'fault',
+            'end_bootstraps') + self.meta_info_keys
+    info = {k: inner.info[k] for k in keys if k in inner.info}
     info.update(pstates=pstates, duration=jnp.asarray(duration, jnp.int32),
                 active=jnp.asarray(active, jnp.int32), trace=trace)
     return info
@@ -177,6 +186,9 @@ class MetaEnv(brax_base.Env):
              'region': jnp.full((n,), -1, jnp.int32), 'alive': jnp.zeros((n,), jnp.float32)}
     if self.trace_obs:
       trace['obs'] = jnp.broadcast_to(inner.obs, (n,) + inner.obs.shape)
+    if self.trace_info:
+      trace['info'] = {k: jnp.broadcast_to(inner.info[k], (n,) + jnp.shape(inner.info[k]))
+                       for k in self.trace_info}
     info = self._meta_info(inner, pstates, 0, -1, trace)
     info['rng'] = k_run
     metrics = dict(inner.metrics)
@@ -217,6 +229,8 @@ class MetaEnv(brax_base.Env):
       rec = {'xy': inner2.info['xy'], 'region': inner.info['region'], 'alive': alive}
       if self.trace_obs:
         rec['obs'] = inner.obs  # what the robot saw when it took this step
+      if self.trace_info:
+        rec['info'] = {k: inner.info[k] for k in self.trace_info}
       return (inner2, pstates2, done2, ret, duration), rec
 
     carry0 = (state.pipeline_state, state.info['pstates'], jnp.zeros((), jnp.float32),
@@ -246,6 +260,15 @@ def region_selector(table: Sequence[int]) -> Selector:
   """
   table = jnp.asarray(table, jnp.int32)
   return lambda obs, info, key: table[jnp.maximum(info['region'], 0)]
+
+
+def threshold_selector(key: str, threshold: float, below: int, above: int) -> Selector:
+  """A hand-crafted switch: policy `below` while the scalar `info[key]` < `threshold`,
+  else policy `above` (e.g. yield while a moving obstacle is within `threshold` m)."""
+  def select(obs, info, k):
+    del obs, k
+    return jnp.where(info[key] < threshold, below, above).astype(jnp.int32)
+  return select
 
 
 def greedy_selector(q_apply: Callable[[Any, Any], jax.Array], params) -> Selector:

@@ -70,6 +70,12 @@ register('turtlebot-tiny', 'mjxnav.envs.turtlebot:make_turtlebot',
 register('turtlebot-tiny-compound', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, a short compound course (CPU demo of the hierarchy)',
          course='tiny-compound')
+register('turtlebot-dynamic', 'mjxnav.envs.dynamic:make_dynamic',
+         'Turtlebot, LIDAR, wide corridor with static boxes and boxes sliding across it',
+         course='dynamic')
+register('turtlebot-dynamic-tiny', 'mjxnav.envs.dynamic:make_dynamic',
+         'Turtlebot, LIDAR, a short straight wide corridor, one sliding box (tests, CPU)',
+         course='tiny-dynamic', n_moving=1, n_static=0)
 register('hexapod-terrain', 'mjxnav.envs.hexapod:make_hexapod',
          'Hexapod with CPG gaits: flat ground, a tall obstacle, flat ground, goal',
          course='terrain')

@@ -55,7 +55,7 @@ ACTION_NAMES = ('forward', 'left', 'right')
 
 # Default time limits: about twice what a clean run needs.
 EPISODE_LENGTHS = {'env1': 400, 'env2': 500, 'compound': 1000, 'tiny': 120,
-                   'tiny-compound': 320}
+                   'tiny-compound': 320, 'dynamic': 800, 'tiny-dynamic': 200}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,7 +143,7 @@ class TurtlebotEnv(base.MjxEnv):
   def __init__(self, config: TurtlebotConfig = TurtlebotConfig()):
     self.config = config.validate()
     self.course = arena.make_course(config.course, config.course_seed)
-    mj_model = build_model(self.course)
+    mj_model = self._build_model(self.course)
     super().__init__(mj_model, config.n_substeps)
     c = config
     self.episode_length = c.episode_length or EPISODE_LENGTHS[c.course]
@@ -184,6 +184,7 @@ class TurtlebotEnv(base.MjxEnv):
     return self._renderer
 
   def reset(self, rng: jax.Array) -> base.State:
+    rng_in = rng
     rng, k_cell, k_xy, k_yaw = jax.random.split(rng, 4)
     c = self.config
     cell = jax.random.randint(k_cell, (), 0, self._start_xy.shape[0])
@@ -194,7 +195,8 @@ class TurtlebotEnv(base.MjxEnv):
     xy = self._start_xy[cell] + jitter[0] * fwd + jitter[1] * left
     yaw = yaw0 + jax.random.uniform(k_yaw, (), minval=-c.start_jitter_yaw, maxval=c.start_jitter_yaw)
     qpos = self._qpos0.at[:2].set(xy).at[3:7].set(base.quat_mul(base.yaw_quat(yaw), self._quat0))
-    data = self.make_data(qpos)
+    mocap_pos, scene_info = self._scene_reset(rng_in)
+    data = self.make_data(qpos, mocap_pos=mocap_pos)
     frame = self._frame(data)
     obs = jnp.concatenate([frame] * c.frame_stack, axis=-1) if c.frame_stack > 1 else frame
     zero = jnp.zeros((), jnp.float32)
@@ -202,6 +204,7 @@ class TurtlebotEnv(base.MjxEnv):
         xy=xy, progress=self.course.progress(xy), region=self.course.region_at(xy),
         success=zero, collision=zero, fault=zero, end_bootstraps=zero,
         min_range=self._min_range(data), rng=rng)
+    info.update(scene_info)
     metrics = {'success': zero, 'collision': zero, 'fault': zero}
     return base.State(data, obs, zero, zero, metrics, info)
 
@@ -262,8 +265,26 @@ class TurtlebotEnv(base.MjxEnv):
     err = jnp.arctan2(jnp.sin(err), jnp.cos(err))
     return jnp.where(err > tolerance, LEFT, jnp.where(err < -tolerance, RIGHT, FORWARD)).astype(jnp.int32)
 
+  # ------------------------------------------------------- hooks for subclasses
+  # The plain Turtlebot has a static scene; `mjxnav.envs.dynamic` adds moving obstacles
+  # through these three methods (its step sets `mocap_pos` before calling this step).
+  def _build_model(self, course: arena.Course) -> mujoco.MjModel:
+    """The MuJoCo model of robot and course."""
+    return build_model(course)
+
+  def _scene_reset(self, rng: jax.Array) -> tuple[jax.Array | None, dict]:
+    """Per-episode scene: (mocap_pos at time 0 or None, extra `info` entries).
+
+    `rng` is the key given to `reset`; the Turtlebot draws nothing from it (its own
+    splits of that key stay as they were).
+    """
+    del rng
+    return None, {}
+
   # ------------------------------------------------------------------ sensing
   def _min_range(self, data: mjx.Data) -> jax.Array:
+    """Exact minimum range of an ideal scan: distance from the LIDAR site to the
+    nearest obstacle footprint (here the walls)."""
     return self.course.wall_distance(data.site_xpos[self._site, :2])
 
   def _frame(self, data: mjx.Data) -> jax.Array:

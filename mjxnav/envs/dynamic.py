@@ -1,0 +1,483 @@
+"""The Turtlebot among static and moving obstacles, from its LIDAR (the paper's third task).
+
+`turtlebot-dynamic` is the Turtlebot env (`mjxnav.envs.turtlebot`: the same robot,
+actions, physics, rewards, termination and info) on a wider course (`arena`'s 'dynamic':
+1 m cells, long straights) with obstacles placed at straight cells of the corridor:
+
+  moving  square boxes (0.15 m, as tall as the walls) sliding back and forth ACROSS the
+          corridor at constant speed, each with a per-episode random speed and phase;
+  static  the same boxes standing still beside the centreline (alternating sides), to
+          be driven around.
+
+Obstacles are mocap bodies (z-aligned boxes, so the camera's columns method sees them
+too), driven kinematically. Obstacle k's centre at time t (seconds since the reset) is
+
+    p_k(t) = c_k + u_k * (b_k + A_k * tri(phase_k + speed_k * t / (4 A_k)))
+    tri(s) = 1 - 4 |frac(s) - 1/2|            (-1 at s = 0, +1 at s = 1/2)
+
+with c_k the cell centre, u_k the unit vector across the corridor (to the left of the
+path's direction), b_k the static offset (0 for moving boxes), A_k the sweep amplitude
+(0 for static boxes): a moving box goes from -A to +A and back at `speed` m/s, period
+4A / speed. `speed_k ~ U[speed_min, speed_max]` and `phase_k ~ U[0, 1)` are drawn in
+`reset` from its key (a `fold_in` of it, so the robot's start draws are those of the
+Turtlebot) and kept in `info`; positions are a pure function of (t, speed, phase), so
+an episode is deterministic for a given key. After step j (j = `info['step_count']`)
+the boxes stand at p(j * dt): `step` sets `mocap_pos` before the physics substeps, so
+the kinematics of the step (what the LIDAR sees, `geom_xpos`) have them there.
+
+Collision, as for the Turtlebot: the exact minimum range of an ideal scan, i.e. the
+distance from the LIDAR site to the nearest wall OR obstacle footprint, below
+`collision_distance` ends the episode with `collision_penalty` (-200). Walls and
+obstacles take no part in physics contacts (contype = conaffinity = 0): only the robot
+touches the floor, so collisions are geometric, never physical.
+
+Observation: LIDAR (`obs='lidar'`, 360 rays) with `frame_stack` scans (default 2)
+concatenated into one float32 vector (frame_stack * lidar_rays,), oldest scan first,
+newest last (the DQN's MLP torso takes rank-1 obs; the difference of the two scans shows
+the motion). The camera is still built (`env.renderer`, or `obs='rgb'`).
+
+Reward: 'progress' by default (`progress_scale`=20 per metre along the centreline,
+290 for the whole 14.5 m course; -200 on a collision): the paper's per-step reward pays
+for surviving, and circling in place forever would out-earn reaching the goal. Time
+limit 800 steps (160 s; a clean run without waiting takes ~290).
+
+Low-level behaviours (`named_policies()`: scripted, from the LIDAR scan and the
+policy's own dead-reckoned heading; see `DrivePolicy`, `YieldPolicy`):
+  drive   follow the corridor: steer toward the most open direction ahead (the
+          direction a robot-wide disc can travel furthest), forward when aligned;
+  yield   wait: with no stop or reverse action, circle in place on turn arcs (a loop
+          of 0.16 m diameter every 5 s) on the side with more room, until switched.
+`handcrafted_selector`: yield while a threatening moving box is within
+`yield_distance` metres of the LIDAR site (`info['threat_distance']`, privileged: a box
+not yet reached that is in the robot's line across the corridor or moving toward it),
+else drive.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjxnav import arena, hier
+from mjxnav._mjx import mujoco, mjx
+from mjxnav.envs import base, turtlebot
+from mjxnav.errors import ConfigError
+from mjxnav.renderer import lidar_angles
+
+# `info['threat_distance']` when no moving obstacle threatens (metres; > any range).
+NO_OBSTACLE = 100.0
+# The reset key is folded with this to draw the obstacles (the robot uses its splits).
+_OBSTACLE_STREAM = 0x0B57AC1E
+# Heading change of one turn action over the commanded turn_rate x dt, measured in MJX
+# (tests/test_dynamic.py): 0.2343 rad per 0.2 s step on sustained arcs vs 0.25 commanded
+# (servo lag and tyre slip; the first step of an arc turns less, the step after more).
+TURN_EFFICIENCY = 0.937
+
+
+@dataclasses.dataclass(frozen=True)
+class DynamicConfig(turtlebot.TurtlebotConfig):
+  """`TurtlebotConfig` with other defaults and the obstacles' layout and motion."""
+  course: str = 'dynamic'
+  obs: str = 'lidar'
+  frame_stack: int = 2
+  reward: str = 'progress'
+  progress_scale: float = 20.0
+  n_moving: int = 3  # boxes sliding across the corridor
+  n_static: int = 2  # boxes standing beside the centreline
+  obstacle_size: float = 0.15  # m, side of the square footprint
+  moving_amplitude: float = 0.36  # m, half the sweep (from the centreline)
+  static_offset: float = 0.22  # m, from the centreline (alternating sides)
+  speed_min: float = 0.04  # m/s
+  speed_max: float = 0.12  # m/s (the robot drives at 0.25)
+  yield_distance: float = 0.5  # m, the hand-crafted switcher's threshold
+
+  def validate(self) -> 'DynamicConfig':
+    super().validate()
+    spec = arena.COURSES[self.course]
+    free = spec.cell_size / 2 - spec.wall_thickness / 2  # centreline to wall surface
+    h = self.obstacle_size / 2
+    if self.n_moving < 0 or self.n_static < 0:
+      raise ConfigError('n_moving and n_static must be >= 0')
+    if not 0 < self.obstacle_size < spec.cell_size:
+      raise ConfigError(f'obstacle_size must be in (0, {spec.cell_size}) m')
+    if not 0 < self.speed_min <= self.speed_max:
+      raise ConfigError('need 0 < speed_min <= speed_max (m/s)')
+    if self.n_moving and not 0 < self.moving_amplitude <= free - h + 1e-9:
+      raise ConfigError(f'moving_amplitude must be in (0, {free - h:.3f}] m on course '
+                        f'{self.course!r} (the box must stay between the walls)')
+    if self.n_static and not 0 <= self.static_offset <= free - h + 1e-9:
+      raise ConfigError(f'static_offset must be in [0, {free - h:.3f}] m on course '
+                        f'{self.course!r}')
+    if self.yield_distance <= 0:
+      raise ConfigError('yield_distance must be > 0 m')
+    return self
+
+
+@dataclasses.dataclass(frozen=True)
+class ObstacleLayout:
+  """Where the obstacles are (static numpy, fixed per course and config).
+
+  Attributes (K obstacles, moving ones first along the path order of their cells):
+    cell: int (K,) path index of each obstacle's cell; centre: float (K, 2) its centre;
+    across: float (K, 2) unit vector across the corridor (left of the path direction);
+    offset: float (K,) static offset along `across` (0 for moving boxes);
+    amplitude: float (K,) sweep amplitude (0 for static boxes); moving: bool (K,);
+    arc: float (K,) arc length of the cell centre along the centreline (m);
+    half: float half side of the footprints; height: float box height (m).
+  """
+  cell: np.ndarray
+  centre: np.ndarray
+  across: np.ndarray
+  offset: np.ndarray
+  amplitude: np.ndarray
+  moving: np.ndarray
+  arc: np.ndarray
+  half: float
+  height: float
+
+  @property
+  def count(self) -> int:
+    return len(self.cell)
+
+  @classmethod
+  def build(cls, course: arena.Course, c: DynamicConfig) -> 'ObstacleLayout':
+    """Obstacles at straight cells (both neighbours in line), never in the first two
+    cells or the last two, at least two cells apart, spread along the path;
+    moving and static boxes alternate (moving first) while both remain."""
+    want = c.n_moving + c.n_static
+    straight = [k for k in range(2, course.n - 2)
+                if np.all(course.cells[k + 1] - course.cells[k] == course.cells[k] - course.cells[k - 1])]
+    # The most cells two apart (greedy from the start is optimal on a line), then an
+    # even subsample of them.
+    spaced = []
+    for k in straight:
+      if not spaced or k - spaced[-1] >= 2:
+        spaced.append(k)
+    if want > len(spaced):
+      raise ConfigError(f'course {c.course!r} (seed {c.course_seed}) has room for '
+                        f'{len(spaced)} obstacles at straight cells two apart, not {want}; '
+                        'lower n_moving/n_static or pick another course_seed')
+    cells = [spaced[int(i)] for i in np.round(np.linspace(0, len(spaced) - 1, want))] \
+        if want else []
+    cells = sorted(cells)
+    kinds = []
+    m, s = c.n_moving, c.n_static
+    while m or s:
+      if m and (not kinds or kinds[-1] == 'static' or not s):
+        kinds.append('moving')
+        m -= 1
+      else:
+        kinds.append('static')
+        s -= 1
+    order = [i for i, k in enumerate(kinds) if k == 'moving'] + \
+        [i for i, k in enumerate(kinds) if k == 'static']
+    cells = [cells[i] for i in order]
+    moving = np.array([kinds[i] == 'moving' for i in order], bool)
+    centre = course.centres[cells].reshape(-1, 2) if cells else np.zeros((0, 2))
+    d = (course.cells[np.array(cells, int) + 1] - course.cells[np.array(cells, int)]
+         if cells else np.zeros((0, 2)))
+    across = np.stack([-d[:, 1], d[:, 0]], -1).astype(np.float64).reshape(-1, 2)
+    side = np.array([1.0 if j % 2 == 0 else -1.0 for j in range(int((~moving).sum()))])
+    offset = np.zeros(len(cells))
+    offset[~moving] = side * c.static_offset
+    amplitude = np.where(moving, c.moving_amplitude, 0.0)
+    arc = np.array(cells, np.float64) * course.spec.cell_size
+    return cls(cell=np.array(cells, int), centre=centre, across=across, offset=offset,
+               amplitude=amplitude, moving=moving, arc=arc, half=c.obstacle_size / 2,
+               height=course.spec.wall_height)
+
+  def add_to_spec(self, spec: mujoco.MjSpec) -> None:
+    """One mocap body per obstacle (`obstacle{k}`), a box without contacts."""
+    for k in range(self.count):
+      pos = list(self.centre[k] + self.across[k] * self.offset[k]) + [self.height / 2]
+      body = spec.worldbody.add_body(name=f'obstacle{k}', pos=pos, mocap=True)
+      rgba = [0.95, 0.45, 0.1, 1.0] if self.moving[k] else [0.45, 0.45, 0.5, 1.0]
+      body.add_geom(name=f'obstacle{k}', type=mujoco.mjtGeom.mjGEOM_BOX,
+                    size=[self.half, self.half, self.height / 2], rgba=rgba,
+                    contype=0, conaffinity=0)
+
+  def offsets(self, t, speed, phase) -> tuple[jax.Array, jax.Array]:
+    """Offsets along `across` (K,) at time `t` (s) and their rates (K,) m/s. jnp."""
+    amp = jnp.asarray(self.amplitude, jnp.float32)
+    safe = jnp.where(amp > 0, amp, 1.0)
+    s = phase + speed * jnp.asarray(t, jnp.float32) / (4 * safe)
+    frac = s - jnp.floor(s)
+    tri = 1.0 - 4.0 * jnp.abs(frac - 0.5)
+    rate = jnp.where(frac < 0.5, speed, -speed) * (amp > 0)
+    return jnp.asarray(self.offset, jnp.float32) + amp * tri, rate
+
+  def positions(self, t, speed, phase) -> jax.Array:
+    """Obstacle centres float32 (K, 3) at time `t` (s) for speeds/phases (K,). jnp."""
+    off, _ = self.offsets(t, speed, phase)
+    xy = jnp.asarray(self.centre, jnp.float32) + jnp.asarray(self.across, jnp.float32) * off[:, None]
+    z = jnp.full((self.count, 1), self.height / 2, jnp.float32)
+    return jnp.concatenate([xy, z], -1)
+
+  def distances(self, xy, obstacle_xy) -> jax.Array:
+    """Distance (K,) from `xy` (2,) to each footprint centred at `obstacle_xy` (K, 2)."""
+    q = jnp.abs(jnp.asarray(xy, jnp.float32)[None] - obstacle_xy) - self.half
+    return jnp.linalg.norm(jnp.maximum(q, 0.0), axis=-1) + jnp.minimum(jnp.max(q, -1), 0.0)
+
+  def draw(self, ax, obstacle_xy=None, lanes: bool = True):
+    """Draws the obstacles from above (at `obstacle_xy` (K, 2), or their layout
+    positions) and, with `lanes`, the strips the moving ones sweep."""
+    import matplotlib.patches as patches
+    h = self.half
+    if obstacle_xy is None:
+      obstacle_xy = self.centre + self.across * self.offset[:, None]
+    for k in range(self.count):
+      if lanes and self.moving[k]:
+        ext = np.abs(self.across[k]) * (self.amplitude[k] + h) + np.abs(self.across[k][::-1]) * h
+        ax.add_patch(patches.Rectangle(self.centre[k] - ext, *(2 * ext), color='#f5b041',
+                                       alpha=0.25, lw=0))
+      colour = '#e67e22' if self.moving[k] else '#707080'
+      ax.add_patch(patches.Rectangle(np.asarray(obstacle_xy[k]) - h, 2 * h, 2 * h,
+                                     color=colour, lw=0, zorder=4))
+
+
+class DynamicEnv(turtlebot.TurtlebotEnv):
+  """The Turtlebot env with moving and static obstacles. See the module docstring.
+
+  Extra `info` (besides the Turtlebot's):
+    obstacle_speed  float32 (K,) m/s (0 for static boxes); obstacle_phase float32 (K,)
+    obstacle_xy     float32 (K, 2) obstacle centres now
+    step_count      int32 () steps since the reset (time = step_count * dt)
+    threat_distance float32 () distance from the LIDAR site to the nearest footprint of
+                    a moving box that threatens: one whose strip the robot has not yet
+                    entered (its arc length is short of the strip by more than
+                    `collision_distance`) and that is in the robot's line across the
+                    corridor (within half its side + `collision_distance`) or moving
+                    toward it; NO_OBSTACLE if none (privileged: the hand-crafted
+                    switcher's input)
+    yaw             float32 () robot heading (rad), for plots
+  """
+  meta_info_keys = ('threat_distance',)  # the hand-crafted switcher's input
+
+  def __init__(self, config: DynamicConfig = DynamicConfig()):
+    super().__init__(config)
+
+  # ------------------------------------------------------------------ scene
+  def _build_model(self, course: arena.Course) -> mujoco.MjModel:
+    self.obstacles = ObstacleLayout.build(course, self.config)
+    spec = mujoco.MjSpec.from_file(turtlebot.MODEL_PATH)
+    spec.modelname = f'turtlebot_{course.spec.name}_{course.seed}_dynamic'
+    spec.visual.headlight.ambient = [0.3, 0.3, 0.3]
+    spec.visual.headlight.diffuse = [0.4, 0.4, 0.4]
+    course.add_to_spec(spec)
+    self.obstacles.add_to_spec(spec)
+    m = spec.compile()
+    ids = [int(m.body_mocapid[m.body(f'obstacle{k}').id]) for k in range(self.obstacles.count)]
+    assert ids == list(range(self.obstacles.count)), ids  # mocap index = obstacle index
+    return m
+
+  def _scene_reset(self, rng):
+    n = self.obstacles.count
+    c = self.config
+    k_speed, k_phase = jax.random.split(jax.random.fold_in(rng, _OBSTACLE_STREAM))
+    moving = jnp.asarray(self.obstacles.moving)
+    speed = jnp.where(moving, jax.random.uniform(k_speed, (n,), minval=c.speed_min,
+                                                 maxval=c.speed_max), 0.0)
+    phase = jnp.where(moving, jax.random.uniform(k_phase, (n,)), 0.0)
+    extra = {'obstacle_speed': speed.astype(jnp.float32),
+             'obstacle_phase': phase.astype(jnp.float32),
+             'step_count': jnp.zeros((), jnp.int32)}
+    return self.obstacles.positions(0.0, speed, phase), extra
+
+  def obstacle_positions(self, t, speed, phase) -> jax.Array:
+    """Obstacle centres float32 (K, 3) at time `t` s (see the module docstring)."""
+    return self.obstacles.positions(t, speed, phase)
+
+  def _obstacle_info(self, data: mjx.Data, info: dict) -> dict:
+    L, c = self.obstacles, self.config
+    obstacle_xy = data.mocap_pos[:, :2].astype(jnp.float32)
+    site = data.site_xpos[self._site, :2].astype(jnp.float32)
+    dist = L.distances(site, obstacle_xy)
+    t = info['step_count'].astype(jnp.float32) * jnp.float32(self.dt)
+    off, rate = L.offsets(t, info['obstacle_speed'], info['obstacle_phase'])
+    # The robot's offset across each box's strip, and the box's relative to it.
+    robot = jnp.sum((site[None] - jnp.asarray(L.centre, jnp.float32)) *
+                    jnp.asarray(L.across, jnp.float32), -1)
+    rel = off - robot
+    in_line = jnp.abs(rel) < L.half + c.collision_distance
+    closing = rel * rate < 0
+    # Not yet entered: the robot is short of the strip the box sweeps (by the collision
+    # distance); once in it, waiting is the worst choice, so the switcher drives on.
+    s_robot = info['progress'] * self.course.length
+    ahead = jnp.asarray(L.arc - L.half, jnp.float32) - c.collision_distance > s_robot
+    threat = jnp.asarray(L.moving) & ahead & (in_line | closing)
+    nearest = jnp.min(jnp.where(threat, dist, NO_OBSTACLE), initial=NO_OBSTACLE)
+    return {'obstacle_xy': obstacle_xy, 'threat_distance': nearest.astype(jnp.float32),
+            'yaw': base.quat_yaw(data.qpos[3:7]).astype(jnp.float32)}
+
+  def _min_range(self, data: mjx.Data) -> jax.Array:
+    walls = super()._min_range(data)
+    if not self.obstacles.count:
+      return walls
+    d = self.obstacles.distances(data.site_xpos[self._site, :2], data.mocap_pos[:, :2])
+    return jnp.minimum(walls, jnp.min(d))
+
+  # ------------------------------------------------------------------ brax API
+  def reset(self, rng: jax.Array) -> base.State:
+    state = super().reset(rng)
+    info = dict(state.info)
+    info.update(self._obstacle_info(state.pipeline_state, info))
+    return state.replace(info=info)
+
+  def step(self, state: base.State, action: jax.Array) -> base.State:
+    steps = state.info['step_count'] + 1
+    t = steps.astype(jnp.float32) * jnp.float32(self.dt)
+    mocap = self.obstacles.positions(t, state.info['obstacle_speed'],
+                                     state.info['obstacle_phase'])
+    data = state.pipeline_state
+    data = data.replace(mocap_pos=mocap.astype(data.mocap_pos.dtype))
+    out = super().step(state.replace(pipeline_state=data), action)
+    info = dict(out.info)
+    info['step_count'] = steps
+    info.update(self._obstacle_info(out.pipeline_state, info))
+    return out.replace(info=info)
+
+  # ------------------------------------------------------------------ behaviours
+  def named_policies(self) -> dict[str, hier.LowLevelPolicy]:
+    """The scripted low-level behaviours 'drive' and 'yield' (LIDAR obs only)."""
+    c = self.config
+    if c.obs != 'lidar':
+      raise ConfigError("the drive/yield behaviours read the LIDAR: use obs='lidar'")
+    common = dict(n_rays=c.lidar_rays, max_range=c.lidar_max_range,
+                  turn_step=TURN_EFFICIENCY * c.turn_rate * self.dt)
+    return {'drive': DrivePolicy(**common), 'yield': YieldPolicy(**common)}
+
+  def handcrafted_selector(self, low) -> hier.Selector:
+    """Yield while a threatening moving box is within `yield_distance` m (see
+    `info['threat_distance']`), else drive. `low`: the low-level policy specs, which must include 'drive' and 'yield'."""
+    low = list(low)
+    if 'drive' not in low or 'yield' not in low:
+      raise ConfigError("the hand-crafted switcher of this env needs the low-level "
+                        f"policies 'drive' and 'yield' (got {low})")
+    return hier.threshold_selector('threat_distance', self.config.yield_distance,
+                                   below=low.index('yield'), above=low.index('drive'))
+
+  def draw_scene(self, ax, info=None):
+    """The obstacles from above at `info['obstacle_xy']` (or their layout positions)."""
+    self.obstacles.draw(ax, None if info is None else np.asarray(info['obstacle_xy']))
+
+
+# ---------------------------------------------------------------------- behaviours
+def _wrap(a):
+  return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+
+
+def init_odometry(key=None) -> dict:
+  """The behaviours' shared state: dead-reckoned heading `yaw` (rad, 0 at the reset),
+  the travel direction `ref` and drive's last chosen direction `aim` (rad, same frame),
+  and yield's turn `dir` (0: not yielding, 1 left, 2 right). One structure for both, so the meta-env hands it over on a switch."""
+  del key
+  zero = jnp.zeros((), jnp.float32)
+  return {'yaw': zero, 'ref': zero, 'aim': zero, 'dir': jnp.zeros((), jnp.int32)}
+
+
+@dataclasses.dataclass(frozen=True)
+class _Scripted:
+  n_rays: int = 360
+  max_range: float = 3.5
+  turn_step: float = 0.234  # rad per turn action (see TURN_EFFICIENCY)
+
+  def init(self, key):
+    return init_odometry(key)
+
+  def _scan(self, obs):
+    """The newest scan (n_rays,) of a stacked LIDAR observation, and its angles."""
+    return obs[-self.n_rays:], jnp.asarray(lidar_angles(self.n_rays))
+
+  def _turned(self, yaw, action):
+    return yaw + jnp.where(action == turtlebot.LEFT, self.turn_step,
+                           jnp.where(action == turtlebot.RIGHT, -self.turn_step, 0.0))
+
+
+@dataclasses.dataclass(frozen=True)
+class DrivePolicy(_Scripted):
+  """Follow the corridor (and around static obstacles) from the LIDAR scan.
+
+  For candidate directions within `window` of the travel direction `ref`, the
+  clearance is how far a disc of radius `half_width` could go before touching a scan
+  point; the score is min(clearance, `cap`) - `deviation_cost` * |angle from ref| -
+  `stickiness` * |angle from the last chosen direction| (no dithering between two
+  near-equal ways, e.g. at corners). Turn toward the best direction, forward once within `tolerance`; driving forward pulls
+  `ref` toward that direction by at most `ref_rate` per step (so the robot follows the
+  corridor's turns, a swerve around an obstacle barely turns it, and after yielding it
+  turns back to where it was going, not to the most open way back).
+  """
+  name: str = 'drive'
+  window: float = math.radians(100)
+  n_dirs: int = 41
+  half_width: float = 0.2
+  cap: float = 0.8
+  deviation_cost: float = 0.15
+  stickiness: float = 0.1
+  tolerance: float = 0.15
+  ref_rate: float = 0.25
+
+  def act(self, pstate, obs, key):
+    del key
+    r, ang = self._scan(obs)
+    px, py = r * jnp.cos(ang), r * jnp.sin(ang)
+    ref_rel = _wrap(pstate['ref'] - pstate['yaw'])
+    dev = jnp.linspace(-self.window, self.window, self.n_dirs)
+    d = ref_rel + dev                                            # (D,) robot frame
+    cd, sd = jnp.cos(d)[:, None], jnp.sin(d)[:, None]
+    along = px[None] * cd + py[None] * sd                        # (D, R)
+    perp = -px[None] * sd + py[None] * cd
+    hit = (along > 0) & (jnp.abs(perp) < self.half_width)
+    clear = jnp.min(jnp.where(hit, along, self.max_range), axis=1)
+    aim_rel = _wrap(pstate['aim'] - pstate['yaw'])
+    score = (jnp.minimum(clear, self.cap) - self.deviation_cost * jnp.abs(dev)
+             - self.stickiness * jnp.abs(_wrap(d - aim_rel)))
+    target = _wrap(d[jnp.argmax(score)])
+    action = jnp.where(target > self.tolerance, turtlebot.LEFT,
+                       jnp.where(target < -self.tolerance, turtlebot.RIGHT,
+                                 turtlebot.FORWARD)).astype(jnp.int32)
+    yaw = pstate['yaw']
+    # Driving forward pulls the travel direction toward the way the robot goes, at most
+    # `ref_rate` per step: corners turn it within a few steps, a swerve barely does.
+    pull = jnp.clip(_wrap(yaw + target - pstate['ref']), -self.ref_rate, self.ref_rate)
+    ref = jnp.where(action == turtlebot.FORWARD, pstate['ref'] + pull, pstate['ref'])
+    return action, {'yaw': _wrap(self._turned(yaw, action)), 'ref': _wrap(ref),
+                    'aim': _wrap(yaw + target), 'dir': jnp.zeros((), jnp.int32)}
+
+
+@dataclasses.dataclass(frozen=True)
+class YieldPolicy(_Scripted):
+  """Wait for a gap: circle in place on turn arcs (there is no stop or reverse action).
+
+  On activation it picks the side with more room (the nearer return within 45-135
+  degrees either side: turn away from it) and keeps turning that way, so the robot
+  loops on a circle of ~0.16 m diameter instead of zig-zagging forward; `ref` is kept,
+  so `drive` resumes the old travel direction.
+  """
+  name: str = 'yield'
+
+  def act(self, pstate, obs, key):
+    del key
+    r, ang = self._scan(obs)
+    deg = np.degrees(lidar_angles(self.n_rays))
+    left = jnp.asarray((deg >= 45) & (deg <= 135))
+    right = jnp.asarray((deg >= 225) & (deg <= 315))
+    room_left = jnp.min(jnp.where(left, r, self.max_range))
+    room_right = jnp.min(jnp.where(right, r, self.max_range))
+    fresh = jnp.where(room_left >= room_right, turtlebot.LEFT, turtlebot.RIGHT)
+    action = jnp.where(pstate['dir'] > 0, pstate['dir'], fresh).astype(jnp.int32)
+    return action, {'yaw': _wrap(self._turned(pstate['yaw'], action)), 'ref': pstate['ref'],
+                    'aim': pstate['aim'], 'dir': action}
+
+
+def make_dynamic(**overrides) -> DynamicEnv:
+  """Builds a dynamic-obstacle env; keyword arguments override `DynamicConfig` fields."""
+  fields = {f.name for f in dataclasses.fields(DynamicConfig)}
+  bad = sorted(set(overrides) - fields)
+  if bad:
+    raise ConfigError(f'unknown turtlebot-dynamic option(s) {", ".join(bad)}; '
+                      f'valid: {", ".join(sorted(fields))}')
+  return DynamicEnv(DynamicConfig(**overrides))
