@@ -2,10 +2,14 @@
 
 `eval_table` compares, on one compound course and in one jitted sweep:
   meta-policy (learned)   the meta DQN's greedy choice every N steps
-  hand-crafted            the true region label -> policy (pi1 in region 0, pi2 in 1)
+  hand-crafted            the env's `handcrafted_selector(low)` where it has one (e.g.
+                          turtlebot-dynamic: yield while a moving box threatens), else
+                          the true region label -> policy (pi1 in region 0, pi2 in 1)
   low-level (compound)    one DQN trained directly on the compound course (optional)
-  pi1 alone, pi2 alone    each elementary policy on the whole course
-and writes `table.md`, `results.json`, `activation_map.png` and (optionally) a video.
+  pi1 alone, pi2 alone    each elementary policy on the whole course (named policies
+                          of the env, e.g. 'drive', 'yield', are labelled by name)
+and writes `table.md`, `results.json`, `activation_map.png` and (optionally) a video:
+top-down view with the camera image beside it, or, for a LIDAR env, the scan.
 """
 
 from __future__ import annotations
@@ -37,19 +41,25 @@ def _meta_spec(meta_dir: str) -> dict:
 
 def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
           single: str | None = None, env_kwargs: dict | None = None,
-          table: Sequence[int] | None = None, trace_obs: bool = False):
+          table: Sequence[int] | None = None, trace_obs: bool = False,
+          trace_info: Sequence[str] = ()):
   """The combined meta-env and the selectors of the table.
 
   Returns (meta_env, selectors dict, policy_names).
   """
   from mjxnav import runner
   low = list(low)
-  names = [f'pi{i + 1}' for i in range(len(low))]
   specs = low + ([single] if single else [])
+  meta = hier.build_meta_env(env_name, specs, n_steps, env_kwargs,
+                             names=[f'pi{i + 1}' for i in range(len(low))] +
+                             (['compound'] if single else []))
+  # The env's named policies (as `hier.load_low_level` resolves them) keep their names.
+  named = meta.env.named_policies() if hasattr(meta.env, 'named_policies') else {}
+  names = [s if s in named else f'pi{i + 1}' for i, s in enumerate(low)]
   all_names = names + (['compound'] if single else [])
-  meta = hier.build_meta_env(env_name, specs, n_steps, env_kwargs, names=all_names)
-  if trace_obs:
-    meta = hier.MetaEnv(meta.env, meta.policies, n_steps, meta.share_state, trace_obs=True)
+  if trace_obs or trace_info:
+    meta = hier.MetaEnv(meta.env, meta.policies, n_steps, meta.share_state,
+                        trace_obs=trace_obs, trace_info=trace_info)
   selectors = {}
   if meta_dir:
     params, info = runner.load_policy(meta_dir)
@@ -59,7 +69,10 @@ def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
     runner.check_compatible({**info, 'num_actions': meta.num_actions}, meta)
     policy = runner.greedy_policy(params, info)
     selectors[LEARNED] = hier.greedy_selector(lambda p, o: policy.network.apply(p, o), params)
-  selectors[HANDCRAFTED] = hier.region_selector(table or list(range(len(low))))
+  if hasattr(meta.env, 'handcrafted_selector'):
+    selectors[HANDCRAFTED] = meta.env.handcrafted_selector(low)
+  else:
+    selectors[HANDCRAFTED] = hier.region_selector(table or list(range(len(low))))
   if single:
     selectors[SINGLE] = hier.constant_selector(len(low))
   for i, n in enumerate(names):
@@ -117,17 +130,29 @@ def write_activation_maps(meta, results, names, path):
       paths.append((title, r.trace_xy[0], r.trace_active[0]))
   if not paths:
     return None
-  fig = viz.activation_map(course, paths, names)
+  fig = viz.activation_map(course, paths, names, decorate=getattr(meta.env, 'draw_scene', None))
   return viz.save_figure(fig, str(path))
+
+
+def _lidar_video_info(env) -> tuple[str, ...]:
+  """Low-level info keys the LIDAR video draws, where the env has them."""
+  spec = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
+  return ('xy',) + tuple(k for k in ('yaw', 'obstacle_xy') if k in spec.info)
 
 
 def write_episode_video(env_name, low, n_steps, meta_dir, path, env_kwargs=None, seed=0,
                         every: int = 2):
-  """One episode of the learned meta-policy: top-down view, camera inset, the active
-  policy annotated. MP4 (or GIF without ffmpeg)."""
-  from mjxnav import viz
+  """One episode of the learned meta-policy: top-down view with the active policy
+  annotated, and beside it the camera image or, for a LIDAR env, the scan (a polar
+  plot, and its returns drawn on the map; moving obstacles where they are). MP4 (or
+  GIF without ffmpeg)."""
+  from mjxnav import envs
+  probe = envs.make(env_name, **dict(env_kwargs or {}))
+  lidar = getattr(getattr(probe, 'config', None), 'obs', None) == 'lidar'
+  trace_info = _lidar_video_info(probe) if lidar else ()
+  del probe
   meta, selectors, names = build(env_name, low, n_steps, meta_dir, None, env_kwargs,
-                                 trace_obs=True)
+                                 trace_obs=True, trace_info=trace_info)
   select = selectors[LEARNED]
   steps = meta.episode_length
 
@@ -139,21 +164,25 @@ def write_episode_video(env_name, low, n_steps, meta_dir, path, env_kwargs=None,
       state, done = carry
       a = select(state.obs, state.info, k)
       nxt = meta.step(state.replace(info={**state.info, 'rng': k}), a)
-      alive = (1.0 - done) * nxt.info['trace']['alive']
-      out = (nxt.info['trace']['xy'], nxt.info['trace']['obs'], alive, jnp.broadcast_to(a, alive.shape))
+      tr = nxt.info['trace']
+      alive = (1.0 - done) * tr['alive']
+      out = (tr['xy'], tr['obs'], alive, jnp.broadcast_to(a, alive.shape), tr.get('info', {}))
       state2 = jax.tree.map(lambda n, o: jnp.where(done > 0, o, n), nxt, state)
       return (state2, jnp.maximum(done, nxt.done)), out
 
-    _, (xy, obs, alive, active) = jax.lax.scan(
+    _, (xy, obs, alive, active, info) = jax.lax.scan(
         body, (state, jnp.zeros(())), jax.random.split(key, steps))
     f = lambda x: x.reshape((-1,) + x.shape[2:])
-    return f(xy), f(obs), f(alive), f(active)
+    return f(xy), f(obs), f(alive), f(active), jax.tree.map(f, info)
 
-  xy, obs, alive, active = jax.device_get(rollout(jax.random.PRNGKey(seed)))
+  xy, obs, alive, active, info = jax.device_get(rollout(jax.random.PRNGKey(seed)))
   keep = np.nonzero(alive > 0)[0]
+  if lidar:
+    return _lidar_video(meta.env, xy, obs, active, info, keep, every, names, path)
   if obs.ndim != 4 or obs.shape[-1] not in (1, 3):
     return None  # not a camera env
   course = meta.env.course
+  from mjxnav import viz
   plt = viz._plt()
   frames = []
   for j, t in enumerate(keep[::every]):
@@ -174,6 +203,57 @@ def write_episode_video(env_name, low, n_steps, meta_dir, path, env_kwargs=None,
     cam.set_title(f'camera   active: {names[int(active[t])]}', fontsize=10,
                   color=viz.POLICY_COLOURS[int(active[t])])
     fig.text(0.64, 0.25, f'step {int(t)}', fontsize=9)
+    frames.append(viz.figure_to_array(fig))
+  return viz.write_video(str(path), frames, fps=15)
+
+
+def _lidar_video(env, xy, obs, active, info, keep, every, names, path):
+  """Frames of a LIDAR episode. Step t shows what the robot saw when it took step t:
+  pose, obstacles and scan before the step (`MetaEnv` traces them so)."""
+  from mjxnav import viz
+  from mjxnav.renderer import lidar_angles
+  plt = viz._plt()
+  c = env.config
+  n = c.lidar_rays
+  ang = lidar_angles(n)
+  course = env.course
+  frames = []
+  for t in keep[::every]:
+    fig = plt.figure(figsize=(10, 5))
+    ax = fig.add_axes([0.02, 0.06, 0.58, 0.88])
+    course.draw(ax, show_centreline=False)
+    if hasattr(env, 'draw_scene') and 'obstacle_xy' in info:
+      env.draw_scene(ax, {'obstacle_xy': info['obstacle_xy'][t]})
+    upto = keep[keep <= t]
+    for p, name in enumerate(names):
+      sel = upto[active[upto] == p]
+      ax.scatter(xy[sel, 0], xy[sel, 1], s=4, color=viz.POLICY_COLOURS[p % 5], label=name,
+                 zorder=5)
+    scan = np.asarray(obs[t][-n:])
+    colour = viz.POLICY_COLOURS[int(active[t]) % 5]
+    pos = np.asarray(info['xy'][t])
+    if 'yaw' in info:
+      yaw = float(info['yaw'][t])
+      hit = scan < c.lidar_max_range - 1e-3
+      wx = pos[0] + scan * np.cos(ang + yaw)
+      wy = pos[1] + scan * np.sin(ang + yaw)
+      ax.scatter(wx[hit], wy[hit], s=2, color='red', zorder=6)
+      ax.arrow(pos[0], pos[1], 0.25 * np.cos(yaw), 0.25 * np.sin(yaw), width=0.03,
+               color=colour, zorder=7)
+    else:
+      ax.plot(*pos, 'o', color=colour, ms=7, zorder=7)
+    ax.legend(loc='upper left', fontsize=8, markerscale=3)
+    ax.set_title(f'step {int(t)}   active: {names[int(active[t])]}', color=colour)
+    pol = fig.add_axes([0.64, 0.12, 0.34, 0.72], projection='polar')
+    pol.set_theta_zero_location('N')  # the robot's forward is up
+    if obs[t].shape[-1] >= 2 * n:
+      pol.plot(np.append(ang, ang[0]), np.append(obs[t][-2 * n:-n], obs[t][-2 * n]),
+               color='0.7', lw=1, label='previous scan')
+    pol.plot(np.append(ang, ang[0]), np.append(scan, scan[0]), color=colour, lw=1.5,
+             label='scan')
+    pol.set_rmax(c.lidar_max_range)
+    pol.set_title('LIDAR (forward up)', fontsize=10)
+    pol.legend(loc='lower left', bbox_to_anchor=(-0.1, -0.15), fontsize=8)
     frames.append(viz.figure_to_array(fig))
   return viz.write_video(str(path), frames, fps=15)
 

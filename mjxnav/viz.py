@@ -75,16 +75,19 @@ def course_figure(course, title: str = '', frames: Sequence[tuple[str, np.ndarra
 
 
 def activation_map(course, paths: Sequence[tuple[str, np.ndarray, np.ndarray]],
-                   policy_names: Sequence[str]):
+                   policy_names: Sequence[str], decorate=None):
   """Policy-activation maps, side by side (as in the paper's figure).
 
   Each path is (title, xy float (T, 2), active policy int (T,)); points with a
-  negative policy index (after the episode ended) are skipped.
+  negative policy index (after the episode ended) are skipped. `decorate(ax)`, if
+  given, draws more of the scene on each map (e.g. obstacles).
   """
   plt = _plt()
   fig, axes = plt.subplots(1, len(paths), figsize=(6 * len(paths), 5.5), squeeze=False)
   for ax, (title, xy, active) in zip(axes[0], paths):
     course.draw(ax, show_centreline=False)
+    if decorate is not None:
+      decorate(ax)
     xy, active = np.asarray(xy), np.asarray(active)
     keep = active >= 0
     for p, name in enumerate(policy_names):

@@ -274,6 +274,11 @@ class DynamicEnv(turtlebot.TurtlebotEnv):
     assert ids == list(range(self.obstacles.count)), ids  # mocap index = obstacle index
     return m
 
+  def _start_cells(self, n_start):
+    # Never start on an obstacle's cell (a box could stand or sweep there).
+    cells = [k for k in range(n_start) if k not in set(self.obstacles.cell.tolist())]
+    return cells or [0]
+
   def _scene_reset(self, rng):
     n = self.obstacles.count
     c = self.config
@@ -343,9 +348,7 @@ class DynamicEnv(turtlebot.TurtlebotEnv):
   # ------------------------------------------------------------------ behaviours
   def named_policies(self) -> dict[str, hier.LowLevelPolicy]:
     """The scripted low-level behaviours 'drive' and 'yield' (LIDAR obs only)."""
-    c = self.config
-    if c.obs != 'lidar':
-      raise ConfigError("the drive/yield behaviours read the LIDAR: use obs='lidar'")
+    c = self.config  # (with another obs the meta-env refuses them: they read the LIDAR)
     common = dict(n_rays=c.lidar_rays, max_range=c.lidar_max_range,
                   turn_step=TURN_EFFICIENCY * c.turn_rate * self.dt)
     return {'drive': DrivePolicy(**common), 'yield': YieldPolicy(**common)}
@@ -404,8 +407,10 @@ class DrivePolicy(_Scripted):
   For candidate directions within `window` of the travel direction `ref`, the
   clearance is how far a disc of radius `half_width` could go before touching a scan
   point; the score is min(clearance, `cap`) - `deviation_cost` * |angle from ref| -
-  `stickiness` * |angle from the last chosen direction| (no dithering between two
-  near-equal ways, e.g. at corners). Turn toward the best direction, forward once within `tolerance`; driving forward pulls
+  `stickiness` * |angle from the last chosen direction|: only near obstacles (within
+  `cap`) steer it, and it does not dither between two near-equal ways (e.g. at
+  corners). (A larger cap, or a bonus for long clear views, lines it up with the
+  corridor sooner but makes it swerve after far moving boxes: fewer successes.) Turn toward the best direction, forward once within `tolerance`; driving forward pulls
   `ref` toward that direction by at most `ref_rate` per step (so the robot follows the
   corridor's turns, a swerve around an obstacle barely turns it, and after yielding it
   turns back to where it was going, not to the most open way back).

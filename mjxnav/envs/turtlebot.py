@@ -165,7 +165,7 @@ class TurtlebotEnv(base.MjxEnv):
       self._renderer = Renderer.build(mj_model, 'front', 8, 6, method=c.render_method,
                                       exclude_bodies=('base',))
     n_start = max(1, int(np.floor(c.random_start_fraction * (self.course.n - 2))) + 1)
-    poses = [self.course.start_pose(k) for k in range(n_start)]
+    poses = [self.course.start_pose(k) for k in self._start_cells(n_start)]
     self._start_xy = jnp.asarray(np.array([p[0] for p in poses]), jnp.float32)
     self._start_yaw = jnp.asarray(np.array([p[1] for p in poses]), jnp.float32)
     self._qpos0, self._quat0 = _settled_pose(mj_model)
@@ -266,11 +266,15 @@ class TurtlebotEnv(base.MjxEnv):
     return jnp.where(err > tolerance, LEFT, jnp.where(err < -tolerance, RIGHT, FORWARD)).astype(jnp.int32)
 
   # ------------------------------------------------------- hooks for subclasses
-  # The plain Turtlebot has a static scene; `mjxnav.envs.dynamic` adds moving obstacles
-  # through these three methods (its step sets `mocap_pos` before calling this step).
+  # The plain Turtlebot has a static scene; `mjxnav.envs.dynamic` adds obstacles
+  # through these methods (its step sets `mocap_pos` before calling this step).
   def _build_model(self, course: arena.Course) -> mujoco.MjModel:
     """The MuJoCo model of robot and course."""
     return build_model(course)
+
+  def _start_cells(self, n_start: int) -> list[int]:
+    """Cells a random start may begin in (the first `n_start` of the path)."""
+    return list(range(n_start))
 
   def _scene_reset(self, rng: jax.Array) -> tuple[jax.Array | None, dict]:
     """Per-episode scene: (mocap_pos at time 0 or None, extra `info` entries).
