@@ -267,7 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
   _env_options(s)
   s.add_argument('--low', nargs='+', required=True,
                  help='low-level policies: DQN run directories, or names the env offers '
-                      '(hexapod gaits: fast high)')
+                      '(hexapod gaits: fast high; turtlebot-dynamic: drive yield)')
   s.add_argument('--n-steps', type=int, default=10, help='N, low-level steps per meta-step')
   s.add_argument('--discount', choices=('smdp', 'step'), default='smdp',
                  help='smdp: gamma**(steps run) per meta-step; step: gamma')
@@ -285,7 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
 
   s = sub.add_parser('eval-table', help="the paper's table: meta-policy vs hand-crafted vs single policies",
                      description='Evaluates the learned meta-policy, the hand-crafted '
-                                 'region switcher, a single policy trained on the compound '
+                                 'switcher (the region label, or the env\'s own, e.g. '
+                                 'yield-on-threat), a single policy trained on the compound '
                                  'course and each low-level policy alone, in one jitted '
                                  'sweep. Writes table.md, results.json, activation_map.png '
                                  'and an episode video.')

@@ -18,7 +18,7 @@ Meta-policies ("selectors") map (obs, info, key) to a policy index:
   - `greedy_selector(q_apply, params)`: a learned DQN meta-policy;
   - `region_selector(table)`: the hand-crafted baseline (ground-truth region -> policy);
   - `threshold_selector(key, threshold, below, above)`: a hand-crafted switch on a
-    privileged scalar of `info` (e.g. the distance to the nearest moving obstacle);
+    privileged scalar of `info` (e.g. the distance to a threatening moving obstacle);
   - `constant_selector(i)`: one low-level policy alone.
 `evaluate` runs several selectors over many episodes in one jitted sweep.
 """
