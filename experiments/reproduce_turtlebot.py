@@ -60,6 +60,10 @@ def main(argv=None):
   p.add_argument('--meta-set', action='append', default=[], help='meta DQNConfig overrides')
   p.add_argument('--env-set', action='append', default=[], help='env overrides (low-level)')
   p.add_argument('--no-single', action='store_true', help='skip the compound-trained policy')
+  p.add_argument('--low-runs', nargs='+', choices=['pi1', 'pi2', 'single'],
+                 help='which low-level trainings the low stage runs (default: all); lets the '
+                      'stages be split over several device calls')
+  p.add_argument('--no-sweep', action='store_true', help='skip the N sweep of the table stage')
   p.add_argument('--no-video', action='store_true')
   p.add_argument('--minutes-per-policy', type=float, help='wall-time cap of each training')
   args = p.parse_args(argv)
@@ -90,6 +94,8 @@ def main(argv=None):
     runs.append(('single', cfg['compound']))
   if 'low' in args.stages:
     for i, (name, env) in enumerate(runs):
+      if args.low_runs and name not in args.low_runs:
+        continue
       t0 = time.perf_counter()
       res = runner.train(env, out_dir=os.path.join(out, name), resume=True,
                          overrides=[f'total_steps={low_steps}', f'seed={i + 1}', *common],
@@ -125,6 +131,7 @@ def main(argv=None):
                                 single=single, episodes=cfg['episodes'], video=not args.no_video,
                                 env_kwargs=image or None)
     stamp('eval_table', t0)
+  if 'table' in args.stages and not args.no_sweep:
     t0 = time.perf_counter()
     evaluation.sweep_n(cfg['compound'], low_dirs, meta_dir, os.path.join(out, 'table'),
                        cfg['sweep'], episodes=min(cfg['episodes'], 512), env_kwargs=image or None)

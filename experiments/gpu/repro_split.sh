@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The Turtlebot reproduction split over three device calls of < 10 minutes each, on one
+# machine kept warm between them (runs/ persists), or on a fresh one: call 2 and 3 then
+# unpack the run directories that earlier calls returned, carried in .carry/.
+#   part 1: pi1 and pi2 (MIN minutes each)      -> $OUT/pi1.tgz pi2.tgz
+#   part 2: single and the meta-policy          -> $OUT/single.tgz meta.tgz
+#   part 3: eval-table (1000 episodes) + bench  -> $OUT/table.tgz bench_*.json
+source experiments/gpu/session1.sh none
+R=runs/repro
+mkdir -p $R
+log=$OUT/log.txt
+for t in .carry/*.tgz; do
+  [[ -e $t ]] || continue
+  p=$(basename $t .tgz); [[ -d $R/$p ]] || { echo "unpacking carried $p"; tar xzf $t -C $R; }
+done
+py() { python3 "$@" 2>&1 | tr '\r' '\n' | grep -v '^ *$' | grep -v '%|' | tee -a $log | tail -${TAILN:-25}; }
+rep() { py experiments/reproduce_turtlebot.py --out $R --preset gpu --no-video "$@"; }
+pack() { for p in "$@"; do tar czf $OUT/$p.tgz -C $R --exclude="$p/tb" $p; done; cp $R/timings.json $OUT/; }
+case ${1:?part} in
+  1) rep --stages low --low-runs pi1 pi2 --low-steps 60000000 --minutes-per-policy ${MIN:-3.6}
+     pack pi1 pi2 ;;
+  2) rep --stages low --low-runs single --low-steps 60000000 --minutes-per-policy ${MIN:-3.6}
+     rep --stages meta --meta-steps 5000000 --minutes-per-policy ${META_MIN:-3}
+     pack single meta ;;
+  3) TAILN=40 rep --stages table --no-sweep
+     tar czf $OUT/table.tgz -C $R table timings.json
+     timeout ${BENCH_S:-150} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
+       --sections physics render --json $OUT/bench_render.json 2>&1 | tail -12 ;;
+esac
+ls -la $OUT
