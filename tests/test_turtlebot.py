@@ -193,7 +193,7 @@ def test_episode_wrappers_truncate_and_reset_next_step(tiny):
 
 
 def test_bad_input_errors(tiny):
-  env, _, _ = tiny
+  env, reset, _ = tiny
   with pytest.raises(UnknownNameError, match='turtlebot-env1'):
     mjxnav.make('turtlebot-nope')
   with pytest.raises(ConfigError, match='valid'):
@@ -202,7 +202,7 @@ def test_bad_input_errors(tiny):
     mjxnav.make('turtlebot-tiny', obs='sonar')
   with pytest.raises(ConfigError, match='forward arcs'):
     mjxnav.make('turtlebot-tiny', turn_rate=5.0)
-  state = env.reset(jax.random.PRNGKey(0))
+  state = reset(jax.random.PRNGKey(0))  # jitted: an eager MJX reset takes a minute
   with pytest.raises(ConfigError, match='action'):
     env.step(state, 3)
 
