@@ -3,8 +3,8 @@
 # machine kept warm between them (runs/ persists), or on a fresh one: call 2 and 3 then
 # unpack the run directories that earlier calls returned, carried in .carry/.
 #   part 1: pi1 and pi2 (MIN minutes each)      -> $OUT/pi1.tgz pi2.tgz
-#   part 2: single and the meta-policy          -> $OUT/single.tgz meta.tgz
-#   part 3: eval-table (1000 episodes) + bench  -> $OUT/table.tgz bench_*.json
+#   part 2: single, the meta-policy, eval-table -> $OUT/single.tgz meta.tgz table.tgz
+#   part 3: the benchmark                       -> $OUT/bench_render.json
 source experiments/gpu/session1.sh none
 R=runs/repro
 mkdir -p $R
@@ -21,10 +21,10 @@ case ${1:?part} in
      pack pi1 pi2 ;;
   2) rep --stages low --low-runs single --low-steps 60000000 --minutes-per-policy ${MIN:-3.6}
      rep --stages meta --meta-steps 5000000 --minutes-per-policy ${META_MIN:-3}
-     pack single meta ;;
-  3) TAILN=40 rep --stages table --no-sweep
-     tar czf $OUT/table.tgz -C $R table timings.json
-     timeout ${BENCH_S:-150} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
+     pack single meta
+     TAILN=40 rep --stages table --no-sweep
+     tar czf $OUT/table.tgz -C $R table timings.json ;;
+  3) timeout ${BENCH_S:-150} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
        --sections physics render --json $OUT/bench_render.json 2>&1 | tail -12 ;;
 esac
 ls -la $OUT
