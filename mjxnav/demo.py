@@ -60,7 +60,7 @@ def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
   t0 = time.perf_counter()
   # A smaller network than the paper's (same layout: 3 conv + 2 dense, dueling) keeps
   # the CPU demo within minutes; the GPU runs use the paper-sized one.
-  res = runner.train(meta, out_dir=meta_dir, resume=True, time_limit_s=90 if not quick else 30,
+  res = runner.train(meta, out_dir=meta_dir, resume=True, time_limit_s=75 if not quick else 30,
                      overrides=[f'total_steps={steps}', 'num_envs=32', 'burn_in=512',
                                 'replay_size=8192', 'batch_size=32',
                                 'updates_per_iteration=1', 'iterations_per_chunk=32',
@@ -74,7 +74,7 @@ def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
 
   # 4. The table and the activation map.
   rec = evaluation.eval_table(ENV, low, str(meta_dir), str(out / 'table'), n_steps=n_steps,
-                              episodes=32 if quick else 128, video=False)
+                              episodes=32 if quick else 64, video=False)
   wall = time.perf_counter() - t_start
   print(f'\ndemo done in {wall:.0f} s: {out}/course.png, {out}/table/table.md, '
         f'{out}/table/activation_map.png')
