@@ -2,6 +2,7 @@
 LIDAR, then the table (learned vs hand-crafted vs each behaviour alone) and the video.
 
     python experiments/dynamic_run.py --out runs/dynamic --preset gpu        # one GPU
+    python experiments/dynamic_run.py --out runs/dynamic --preset cpu        # 2 CPU cores, ~25 min
     python experiments/dynamic_run.py --out /tmp/dynamic --preset smoke      # CPU check
 
 Stages (--stages): meta (train the meta DQN on turtlebot-dynamic: obs = 2 stacked
@@ -39,6 +40,13 @@ PRESETS = {
                        'updates_per_iteration=1', 'iterations_per_chunk=32',
                        'target_update_period=100', 'learning_rate=0.0005',
                        'epsilon_decay_steps=4096', 'eval_every=8192', 'eval_episodes=16']),
+    # 2 CPU cores, ~15 minutes of training (LIDAR obs and scripted behaviours: no camera,
+    # no low-level networks, so a CPU trains the meta-policy for real).
+    'cpu': dict(meta_steps=150_000, num_envs=64, episodes=128, n_steps=2, minutes=15.0,
+                dqn=['burn_in=2048', 'replay_size=100000', 'batch_size=64',
+                     'updates_per_iteration=1', 'iterations_per_chunk=50',
+                     'target_update_period=500', 'learning_rate=0.0003',
+                     'epsilon_decay_steps=40000', 'eval_every=25000', 'eval_episodes=32']),
     # One H100 (a few minutes of training; --minutes caps it).
     'gpu': dict(meta_steps=5_000_000, num_envs=2048, episodes=1000, n_steps=2, minutes=4.0,
                 dqn=['burn_in=50000', 'replay_size=1000000', 'batch_size=512',
