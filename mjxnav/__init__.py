@@ -8,7 +8,27 @@ Submodules: `arena` (courses), `renderer` (JAX raycast camera and LIDAR), `cpg`
 (hexapod gaits), `dqn` (double dueling DQN), `hier` (meta-policies), `envs`.
 """
 
+import os as _os
+
 __version__ = '0.1.0'
+
+# jaxlib's CPU runtime can deadlock on MJX's batched Cholesky (the hexapod's contacts) at
+# >= 48 envs on few cores (docs/HEXAPOD.md); its older scheduler does not. XLA reads the
+# flag when JAX first starts a backend, so setting it here covers `import jax, mjxnav`
+# too. Skipped where a GPU/TPU plugin is installed (a flag another jaxlib lacks would be
+# fatal there); MJXNAV_KEEP_XLA_FLAGS=1 leaves XLA_FLAGS alone.
+_FLAG = '--xla_cpu_enable_concurrency_optimized_scheduler'
+
+
+def _accelerator_plugin() -> bool:
+  import importlib.util
+  return any(importlib.util.find_spec(m) is not None for m in (
+      'jax_cuda12_plugin', 'jax_cuda13_plugin', 'jax_rocm60_plugin', 'libtpu'))
+
+
+if (_FLAG not in _os.environ.get('XLA_FLAGS', '') and not _os.environ.get('MJXNAV_KEEP_XLA_FLAGS')
+    and not _accelerator_plugin()):
+  _os.environ['XLA_FLAGS'] = (_os.environ.get('XLA_FLAGS', '') + f' {_FLAG}=false').strip()
 
 
 def make(name: str, **overrides):

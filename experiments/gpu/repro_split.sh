@@ -4,6 +4,7 @@
 # unpack the run directories that earlier calls returned, carried in .carry/.
 #   part 1: pi1 and pi2 (MIN minutes each)      -> $OUT/pi1.tgz pi2.tgz
 #   part 2: single, the meta-policy, eval-table -> $OUT/single.tgz meta.tgz table.tgz
+#   part 2b: the meta-policy and eval-table, no single policy (short of device time)
 #   part 3: the benchmark                       -> $OUT/bench_render.json
 source experiments/gpu/session1.sh none
 R=runs/repro
@@ -23,6 +24,11 @@ case ${1:?part} in
      rep --stages meta --meta-steps 5000000 --minutes-per-policy ${META_MIN:-3}
      pack single meta
      TAILN=40 rep --stages table --no-sweep
+     tar czf $OUT/table.tgz -C $R table timings.json ;;
+  2b) # when device time is short: no single compound policy
+     rep --stages meta --meta-steps 5000000 --minutes-per-policy ${META_MIN:-1.5}
+     pack meta
+     TAILN=40 rep --stages table --no-sweep --no-single
      tar czf $OUT/table.tgz -C $R table timings.json ;;
   3) timeout ${BENCH_S:-150} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
        --sections physics render --json $OUT/bench_render.json 2>&1 | tail -12 ;;
