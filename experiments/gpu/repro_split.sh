@@ -5,6 +5,7 @@
 #   part 1: pi1 and pi2 (MIN minutes each)      -> $OUT/pi1.tgz pi2.tgz
 #   part 2: single, the meta-policy, eval-table -> $OUT/single.tgz meta.tgz table.tgz
 #   part 2b: the meta-policy and eval-table, no single policy (short of device time)
+#   part one: pi1, pi2, the meta-policy and eval-table in one call (no single policy)
 #   part 3: the benchmark                       -> $OUT/bench_render.json
 source experiments/gpu/session1.sh none
 R=runs/repro
@@ -27,6 +28,13 @@ case ${1:?part} in
      tar czf $OUT/table.tgz -C $R table timings.json ;;
   2b) # when device time is short: no single compound policy
      rep --stages meta --meta-steps 5000000 --minutes-per-policy ${META_MIN:-1.5}
+     pack meta
+     TAILN=40 rep --stages table --no-sweep --no-single
+     tar czf $OUT/table.tgz -C $R table timings.json ;;
+  one) # everything but the single policy in one call (MIN per low-level policy)
+     rep --stages low --low-runs pi1 pi2 --low-steps 60000000 --minutes-per-policy ${MIN:-2.3}
+     pack pi1 pi2
+     rep --stages meta --meta-steps 5000000 --minutes-per-policy ${META_MIN:-1.2}
      pack meta
      TAILN=40 rep --stages table --no-sweep --no-single
      tar czf $OUT/table.tgz -C $R table timings.json ;;
