@@ -7,6 +7,7 @@ one-line message and exit status 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 
@@ -217,15 +218,15 @@ def cmd_eval_table(args):
     from mjxnav.errors import ConfigError
     raise ConfigError('give --low policies (or --meta with a train-meta run)')
   env_kwargs = _parse_env_overrides(args.env_set) or None
-  evaluation.eval_table(args.env, low, args.meta, args.out, n_steps=args.n_steps,
+  rec = evaluation.eval_table(args.env, low, args.meta, args.out, n_steps=args.n_steps,
                         single=args.single, episodes=args.episodes,
                         table_episodes=args.table_episodes, seed=args.seed,
                         env_kwargs=env_kwargs, video=not args.no_video)
   if args.sweep_n:
     evaluation.sweep_n(args.env, low, args.meta, args.out, args.sweep_n,
                        episodes=min(args.episodes, 512), seed=args.seed, env_kwargs=env_kwargs)
-  print(f'wrote {args.out}/table.md, results.json, activation_map.png'
-        + ('' if args.no_video else ', episode video') + (', sweep_n.png' if args.sweep_n else ''))
+  written = [os.path.basename(f) for f in rec['files']] + (['sweep_n.png'] if args.sweep_n else [])
+  print(f'wrote {args.out}/: {", ".join(written)}')
 
 
 def cmd_bench(args):

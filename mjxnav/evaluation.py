@@ -119,10 +119,12 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
             'wall_s_incl_compile': wall, 'device': str(jax.devices()[0]),
             'results': summary}
   (out / 'results.json').write_text(json.dumps(record, indent=1))
-  write_activation_maps(meta, results, names, out / 'activation_map.png')
+  files = [out / 'table.md', out / 'results.json']
+  files.append(write_activation_maps(meta, results, names, out / 'activation_map.png'))
   if video and LEARNED in selectors:
-    write_episode_video(env_name, low, n_steps, meta_dir, out / 'episode.mp4',
-                        env_kwargs=env_kwargs, seed=seed)
+    files.append(write_episode_video(env_name, low, n_steps, meta_dir, out / 'episode.mp4',
+                                     env_kwargs=env_kwargs, seed=seed))
+  record['files'] = [str(f) for f in files if f is not None]  # what was written, in order
   print(header + table)
   return record
 

@@ -105,6 +105,29 @@ class HexapodCourse:
         jnp.abs(xy[..., 1]) <= self.half_width)
     return jnp.where(on, height, 0.0).astype(jnp.float32)
 
+  def draw(self, ax, show_regions: bool = True, show_centreline: bool = True):
+    """Draws the course from above on a matplotlib axis (metres): the obstacle region
+    shaded, the block, the start and the goal line (as `arena.Course.draw`)."""
+    import matplotlib.patches as patches
+    w = self.half_width
+    if show_regions and self.obstacle is not None:
+      lo, hi = self.zone
+      ax.add_patch(patches.Rectangle((lo, -w), hi - lo, 2 * w, color='0.9', lw=0,
+                                     label='obstacle region'))
+    if self.obstacle is not None:
+      x0, length, height = self.obstacle
+      ax.add_patch(patches.Rectangle((x0, -w), length, 2 * w, color='0.55', lw=0,
+                                     label=f'block ({100 * height:.0f} cm)'))
+    if show_centreline:
+      ax.plot([self.start_x, self.goal_x], [0, 0], ':', color='0.4', lw=1)
+    ax.axvline(self.goal_x, color='gold', lw=2)
+    ax.plot(self.start_x, 0.0, 'o', color='limegreen', ms=8, mec='k')
+    ax.set_aspect('equal')
+    ax.set_xlim(self.start_x - 0.3, self.goal_x + 0.3)
+    ax.set_ylim(-w - 0.1, w + 0.1)
+    ax.set_xlabel('x (m)')
+    ax.set_ylabel('y (m)')
+
   def add_to_spec(self, spec: mujoco.MjSpec) -> None:
     """Adds the course's geometry (the block) to a model spec."""
     if self.obstacle is None:
