@@ -40,5 +40,13 @@ case ${1:?part} in
      tar czf $OUT/table.tgz -C $R table timings.json ;;
   3) timeout ${BENCH_S:-150} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
        --sections physics render --json $OUT/bench_render.json 2>&1 | tail -12 ;;
+  bench) # short of device time: the benchmark, a 1-minute pi1 training (throughput and the
+     # physics-fault count at highest matmul precision), hexapod physics
+     timeout ${BENCH_S:-170} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
+       --sections physics render --json $OUT/bench_render.json 2>&1 | tail -14
+     rep --stages low --low-runs pi1 --minutes-per-policy ${MIN:-1.0}
+     cp $R/pi1/metrics.jsonl $OUT/metrics_pi1.jsonl
+     timeout ${HEX_S:-80} python3 -m mjxnav.cli bench --env hexapod-terrain --env-set obs=proprio \
+       --num-envs 2048 --sections physics --json $OUT/bench_hexapod.json 2>&1 | tail -6 ;;
 esac
 ls -la $OUT
