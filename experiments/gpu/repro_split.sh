@@ -46,7 +46,7 @@ case ${1:?part} in
        --sections physics render --json $OUT/bench_render.json 2>&1 | tail -14
      rep --stages low --low-runs pi1 --minutes-per-policy ${MIN:-1.0}
      cp $R/pi1/metrics.jsonl $OUT/metrics_pi1.jsonl
-     timeout ${HEX_S:-80} python3 -m mjxnav.cli bench --env hexapod-terrain --env-set obs=proprio \
+     timeout ${HEX_S:-80} python3 -m mjxnav.cli bench --env hexapod-terrain \
        --num-envs 2048 --sections physics --json $OUT/bench_hexapod.json 2>&1 | tail -6 ;;
 esac
 ls -la $OUT
