@@ -94,6 +94,18 @@ def check_types(cls, values: dict[str, Any], what: str) -> None:
       raise ConfigError(f'{what} option {key} must be {want}, got {v!r}')
 
 
+def build(cls, overrides: dict[str, Any], what: str):
+  """`cls(**overrides)` for a config dataclass, with one-line ConfigErrors for unknown
+  field names (listing the valid ones) and for values of the wrong type."""
+  fields = {f.name for f in dataclasses.fields(cls)}
+  unknown = sorted(set(overrides) - fields)
+  if unknown:
+    raise ConfigError(f'unknown {what} option(s) {", ".join(unknown)}; '
+                      f'valid keys: {", ".join(sorted(fields))}')
+  check_types(cls, overrides, what)
+  return cls(**overrides)
+
+
 def to_dict(cfg) -> dict[str, Any]:
   """A JSON-friendly dict of a config dataclass (tuples become lists)."""
   return dataclasses.asdict(cfg)

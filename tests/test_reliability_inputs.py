@@ -35,7 +35,7 @@ CASES = [
     ('unknown-set-key', 'train --env probe-constant --out {new} --set nope=1',
      r"unknown DQNConfig key 'nope'; valid keys: .*batch_size"),
     ('unknown-env-option', 'train --env turtlebot-tiny --out {new} --env-set nope=1',
-     r"unknown Turtlebot option\(s\) nope; valid: .*course"),
+     r"unknown Turtlebot option\(s\) nope; valid keys: .*course"),
     ('unknown-course', 'train --env turtlebot-tiny --out {new} --env-set course=nope',
      r"unknown course 'nope'; known: "),
     ('unknown-bench-section', 'bench --env probe-constant --sections nope',

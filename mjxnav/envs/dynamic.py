@@ -480,9 +480,5 @@ class YieldPolicy(_Scripted):
 
 def make_dynamic(**overrides) -> DynamicEnv:
   """Builds a dynamic-obstacle env; keyword arguments override `DynamicConfig` fields."""
-  fields = {f.name for f in dataclasses.fields(DynamicConfig)}
-  bad = sorted(set(overrides) - fields)
-  if bad:
-    raise ConfigError(f'unknown turtlebot-dynamic option(s) {", ".join(bad)}; '
-                      f'valid: {", ".join(sorted(fields))}')
-  return DynamicEnv(DynamicConfig(**overrides))
+  from mjxnav import config as config_lib
+  return DynamicEnv(config_lib.build(DynamicConfig, overrides, 'turtlebot-dynamic'))

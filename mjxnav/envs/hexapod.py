@@ -419,12 +419,8 @@ def quat_to_mat(q: jax.Array) -> jax.Array:
 
 def make_hexapod(course: str = 'terrain', **overrides) -> HexapodEnv:
   """Builds the hexapod env; `overrides` replace `HexapodConfig` fields."""
-  fields = {f.name for f in dataclasses.fields(HexapodConfig)}
-  unknown = sorted(set(overrides) - fields)
-  if unknown:
-    raise ConfigError(f'unknown HexapodConfig keys {unknown}; valid keys: '
-                      f'{", ".join(sorted(fields))}')
-  return HexapodEnv(HexapodConfig(course=course, **overrides))
+  from mjxnav import config as config_lib
+  return HexapodEnv(config_lib.build(HexapodConfig, {'course': course, **overrides}, 'hexapod'))
 
 
 def gait_rollout(env: HexapodEnv, choose, plans: jax.Array, n_steps: int,

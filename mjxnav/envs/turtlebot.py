@@ -307,11 +307,5 @@ class TurtlebotEnv(base.MjxEnv):
 
 def make_turtlebot(**overrides) -> TurtlebotEnv:
   """Builds a Turtlebot env; keyword arguments override `TurtlebotConfig` fields."""
-  fields = {f.name for f in dataclasses.fields(TurtlebotConfig)}
-  bad = sorted(set(overrides) - fields)
-  if bad:
-    raise ConfigError(f'unknown Turtlebot option(s) {", ".join(bad)}; '
-                      f'valid: {", ".join(sorted(fields))}')
   from mjxnav import config as config_lib
-  config_lib.check_types(TurtlebotConfig, overrides, 'Turtlebot')
-  return TurtlebotEnv(TurtlebotConfig(**overrides))
+  return TurtlebotEnv(config_lib.build(TurtlebotConfig, overrides, 'Turtlebot'))
