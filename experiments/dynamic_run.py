@@ -30,6 +30,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from experiments.stage_timings import StageTimings  # noqa: E402
 
 ENV = 'turtlebot-dynamic'
 LOW = ('drive', 'yield')
@@ -84,15 +85,9 @@ def main(argv=None):
   from mjxnav.cli import _parse_env_overrides
   out = os.path.abspath(args.out)
   os.makedirs(out, exist_ok=True)
-  timings_path = os.path.join(out, 'timings.json')
-  timings = json.load(open(timings_path)) if os.path.exists(timings_path) else {}
-  timings['device'] = str(jax.devices()[0])
+  timings = StageTimings(out, str(jax.devices()[0]))
+  stamp = timings.stamp
   env_kwargs = _parse_env_overrides(args.env_set)
-
-  def stamp(name, t0, **extra):
-    timings[name] = {'wall_s': time.perf_counter() - t0, **extra}
-    json.dump(timings, open(timings_path, 'w'), indent=1)
-    print(f'== {name}: {timings[name]["wall_s"]:.0f} s', flush=True)
 
   meta_dir = os.path.join(out, 'meta')
   if 'meta' in args.stages:
@@ -117,10 +112,7 @@ def main(argv=None):
     stamp('eval_table', t0, eval_wall_s_incl_compile=rec['wall_s_incl_compile'],
           results={k: {m: v[m] for m in ('success_rate', 'return_mean', 'return_ci95')}
                    for k, v in rec['results'].items()})
-  total = sum(v['wall_s'] for k, v in timings.items() if isinstance(v, dict) and 'wall_s' in v)
-  timings['total_wall_s'] = total
-  json.dump(timings, open(timings_path, 'w'), indent=1)
-  print(f'total wall time of the stages: {total:.0f} s')
+  timings.finish()
 
 
 if __name__ == '__main__':

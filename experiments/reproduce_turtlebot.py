@@ -19,6 +19,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from experiments.stage_timings import StageTimings  # noqa: E402
 
 PRESETS = {
     # CPU smoke test of the whole pipeline (minutes, learns little).
@@ -76,16 +77,10 @@ def main(argv=None):
   from mjxnav.cli import _parse_env_overrides
   out = os.path.abspath(args.out)
   os.makedirs(out, exist_ok=True)
-  timings_path = os.path.join(out, 'timings.json')
-  timings = json.load(open(timings_path)) if os.path.exists(timings_path) else {}
-  timings['device'] = str(jax.devices()[0])
+  timings = StageTimings(out, str(jax.devices()[0]))
+  stamp = timings.stamp
   image = cfg.get('env', {})  # camera size of every env in the preset
   env_kwargs = {'random_start_fraction': 0.9, **image, **_parse_env_overrides(args.env_set)}
-
-  def stamp(name, t0, **extra):
-    timings[name] = {'wall_s': time.perf_counter() - t0, **extra}
-    json.dump(timings, open(timings_path, 'w'), indent=1)
-    print(f'== {name}: {timings[name]["wall_s"]:.0f} s', flush=True)
 
   limit = 60 * args.minutes_per_policy if args.minutes_per_policy else None
   common = [f'num_envs={cfg["num_envs"]}', f'eval_every={cfg["eval_every"]}', *cfg['dqn'], *args.set]
@@ -136,10 +131,7 @@ def main(argv=None):
     evaluation.sweep_n(cfg['compound'], low_dirs, meta_dir, os.path.join(out, 'table'),
                        cfg['sweep'], episodes=min(cfg['episodes'], 512), env_kwargs=image or None)
     stamp('sweep_n', t0)
-  total = sum(v['wall_s'] for k, v in timings.items() if isinstance(v, dict) and 'wall_s' in v)
-  timings['total_wall_s'] = total
-  json.dump(timings, open(timings_path, 'w'), indent=1)
-  print(f'total wall time of the stages: {total:.0f} s')
+  timings.finish()
 
 
 if __name__ == '__main__':
