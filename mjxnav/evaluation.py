@@ -255,7 +255,7 @@ def _lidar_video(env, xy, obs, active, info, keep, every, names, path):
       ax.plot(*pos, 'o', color=colour, ms=7, zorder=7)
     ax.legend(loc='upper left', fontsize=8, markerscale=3)
     ax.set_title(f'step {int(t)}   active: {names[int(active[t])]}', color=colour)
-    pol = fig.add_axes([0.63, 0.14, 0.31, 0.68], projection='polar')  # room for the 270° label
+    pol = fig.add_axes([0.655, 0.14, 0.29, 0.68], projection='polar')  # room for the 270° label
     pol.set_theta_zero_location('N')  # the robot's forward is up
     if obs[t].shape[-1] >= 2 * n:
       pol.plot(np.append(ang, ang[0]), np.append(obs[t][-2 * n:-n], obs[t][-2 * n]),
