@@ -77,17 +77,8 @@ def main(argv=None):
         dqn.DQNConfig(num_envs=E, batch_size=B, iterations_per_chunk=args.iterations,
                       burn_in=4 * E, replay_size=max(64 * E, 65_536)), args.set)
     trainer = dqn.make_train(env, cfg, mesh=distributed.make_mesh(n))
-    t0 = time.perf_counter()
     ts = trainer.init(jax.random.PRNGKey(0))
-    ts, _ = trainer.run_chunk(ts)
-    jax.block_until_ready(ts.iteration)
-    compile_s = time.perf_counter() - t0
-    times = []
-    for _ in range(args.chunks):
-      t0 = time.perf_counter()
-      ts, m = trainer.run_chunk(ts)
-      jax.block_until_ready(ts.iteration)
-      times.append(time.perf_counter() - t0)
+    ts, m, compile_s, times = bench.time_training_chunks(trainer, ts, args.chunks)
     dt = statistics.median(times)
     sps = cfg.steps_per_chunk / dt
     ups = cfg.iterations_per_chunk * cfg.updates_per_iteration / dt

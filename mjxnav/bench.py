@@ -165,6 +165,23 @@ def write_json(rows: Sequence[Row], path: str, extra: dict | None = None):
     json.dump(out, f, indent=1)
 
 
+def time_training_chunks(trainer, ts, chunks: int):
+  """Runs `trainer.run_chunk` once (compile + first chunk), then `chunks` more, each
+  timed to completion. Returns (train state, last chunk's metrics, first-call seconds,
+  list of the timed chunks' seconds)."""
+  t0 = time.perf_counter()
+  ts, m = trainer.run_chunk(ts)
+  jax.block_until_ready(ts.iteration)
+  compile_s = time.perf_counter() - t0
+  times = []
+  for _ in range(chunks):
+    t0 = time.perf_counter()
+    ts, m = trainer.run_chunk(ts)
+    jax.block_until_ready(ts.iteration)
+    times.append(time.perf_counter() - t0)
+  return ts, m, compile_s, times
+
+
 def bench_train(env_name: str, num_envs: int, overrides: Sequence[str] = (),
                 chunks: int = 3, env_kwargs: dict | None = None) -> list[Row]:
   """End-to-end DQN training throughput (act + store + learn), after burn-in."""
@@ -176,16 +193,7 @@ def bench_train(env_name: str, num_envs: int, overrides: Sequence[str] = (),
                         list(overrides))
   trainer = dqn.make_train(env, cfg)
   ts = trainer.init(jax.random.PRNGKey(0))
-  t0 = time.perf_counter()
-  ts, _ = trainer.run_chunk(ts)
-  jax.block_until_ready(ts.iteration)
-  compile_s = time.perf_counter() - t0
-  times = []
-  for _ in range(chunks):
-    t0 = time.perf_counter()
-    ts, m = trainer.run_chunk(ts)
-    jax.block_until_ready(ts.iteration)
-    times.append(time.perf_counter() - t0)
+  _, _, compile_s, times = time_training_chunks(trainer, ts, chunks)
   dt = statistics.median(times)
   steps = cfg.steps_per_chunk / dt
   ups = cfg.iterations_per_chunk * cfg.updates_per_iteration / dt
