@@ -38,14 +38,20 @@ PRESETS = {
                      'batch_size=64', 'updates_per_iteration=1', 'target_update_period=1000',
                      'iterations_per_chunk=100', 'eval_episodes=64', 'learning_rate=0.0001',
                      'keep_checkpoints=1']),
-    # One H100: ~200k env-steps/s or more end to end.
+    # One H100, ~150k env-steps/s end to end. 3-step returns and a target sync every 500
+    # updates: with 1-step targets and a 2,000-update period, values look ahead about one
+    # step per sync, too few syncs in minutes of training to learn to turn before a wall
+    # (docs/RESULTS.md, the CPU study of the target period and n). The meta-policy's
+    # iterations are 10x dearer in env steps, so it does 16 updates per iteration.
     'gpu': dict(elementary=('turtlebot-env1', 'turtlebot-env2'), compound='turtlebot-compound',
-                low_steps=20_000_000, meta_steps=1_000_000, num_envs=2048, meta_envs=2048,
-                episodes=1000, n_steps=10, sweep=(1, 3, 10, 30), eval_every=2_000_000,
+                low_steps=20_000_000, meta_steps=2_400_000, num_envs=2048, meta_envs=2048,
+                episodes=1000, n_steps=10, sweep=(1, 3, 10, 30), eval_every=3_000_000,
+                meta_eval_every=600_000,
                 dqn=['burn_in=50000', 'epsilon_decay_steps=2000000', 'replay_size=1000000',
-                     'batch_size=512', 'updates_per_iteration=4', 'target_update_period=2000',
-                     'iterations_per_chunk=250', 'eval_episodes=512',
-                     'learning_rate=0.0001', 'keep_checkpoints=1']),
+                     'batch_size=512', 'updates_per_iteration=4', 'target_update_period=500',
+                     'n_step=3', 'iterations_per_chunk=250', 'eval_episodes=512',
+                     'learning_rate=0.0001', 'keep_checkpoints=1'],
+                meta_dqn=['updates_per_iteration=16']),
 }
 
 
@@ -106,8 +112,9 @@ def main(argv=None):
     t0 = time.perf_counter()
     meta = hier.build_meta_env(cfg['compound'], low_dirs, cfg['n_steps'],
                                env_kwargs={'random_start_fraction': 0.9, **image})
-    mcommon = [f'num_envs={cfg["meta_envs"]}', f'eval_every={max(meta_steps // 10, cfg["meta_envs"])}',
-               *cfg['dqn'], 'discount_mode=smdp', *args.meta_set]
+    meta_eval = cfg.get('meta_eval_every', max(meta_steps // 10, cfg['meta_envs']))
+    mcommon = [f'num_envs={cfg["meta_envs"]}', f'eval_every={meta_eval}',
+               *cfg['dqn'], *cfg.get('meta_dqn', []), 'discount_mode=smdp', *args.meta_set]
     mcommon = [o for o in mcommon if not o.startswith(('burn_in', 'epsilon_decay_steps'))]
     mcommon = [o for o in mcommon if not o.startswith('iterations_per_chunk')]
     mcommon += [f'iterations_per_chunk={cfg.get("meta_chunk", 50)}',

@@ -157,6 +157,9 @@ class DQNConfig:
   mlp_features: tuple[int, ...] = (256, 256)
   hidden: int = 512
   dueling: bool = True
+  # 'bfloat16': conv/dense math in bf16 (params, optimizer state and Q outputs stay
+  # float32): about half the network's time on a GPU; 'float32' is exact on CPU tests.
+  compute_dtype: Literal['float32', 'bfloat16'] = 'float32'
   # Runs (mjxnav.runner; `make_train` itself takes its key from `Trainer.init`).
   seed: int = 0
   num_seeds: int = 1
@@ -194,6 +197,8 @@ class DQNConfig:
       need(isinstance(v, (int, float)) and math.isfinite(v) and v > 0,
            f'{name} must be a positive number, got {v!r}')
     need(0.0 <= self.discount <= 1.0, f'discount must be in [0, 1], got {self.discount}')
+    need(self.compute_dtype in ('float32', 'bfloat16'),
+         f"compute_dtype must be 'float32' or 'bfloat16', got {self.compute_dtype!r}")
     need(self.discount_mode in ('step', 'smdp'),
          f"discount_mode must be 'step' or 'smdp', got {self.discount_mode!r}")
     for name in ('epsilon_start', 'epsilon_end'):
@@ -285,31 +290,35 @@ class QNetwork(nn.Module):
   mlp_features: Sequence[int] = (256, 256)
   hidden: int = 512
   dueling: bool = True
+  compute_dtype: str = 'float32'
 
   @nn.compact
   def __call__(self, obs, return_parts: bool = False):
+    dt = jnp.dtype(self.compute_dtype)
     lead = obs.shape[:obs.ndim - self.obs_ndim]
     x = obs.reshape((-1,) + obs.shape[len(lead):])
     if jnp.issubdtype(x.dtype, jnp.integer):
-      x = x.astype(jnp.float32) / 255.0
+      x = x.astype(dt) / 255.0
     else:
-      x = x.astype(jnp.float32)
+      x = x.astype(dt)
     if self.obs_ndim == 2:
       x = x[..., None]
     if self.obs_ndim >= 2:
       for f, k, s in zip(self.conv_features, self.conv_kernels, self.conv_strides):
-        x = nn.relu(nn.Conv(int(f), (int(k), int(k)), (int(s), int(s)), padding='SAME')(x))
+        x = nn.relu(nn.Conv(int(f), (int(k), int(k)), (int(s), int(s)), padding='SAME',
+                            dtype=dt)(x))
       x = x.reshape((x.shape[0], -1))
     else:
       for f in self.mlp_features:
-        x = nn.relu(nn.Dense(int(f))(x))
-    x = nn.relu(nn.Dense(self.hidden)(x))
+        x = nn.relu(nn.Dense(int(f), dtype=dt)(x))
+    x = nn.relu(nn.Dense(self.hidden, dtype=dt)(x))
     if self.dueling:
-      out = nn.Dense(1 + self.num_actions)(x)
+      # The head in float32: Q differences between actions are small against Q itself.
+      out = nn.Dense(1 + self.num_actions)(x.astype(jnp.float32))
       v, a = out[:, :1], out[:, 1:]
       q = v + a - a.mean(axis=-1, keepdims=True)
     else:
-      q = nn.Dense(self.num_actions)(x)
+      q = nn.Dense(self.num_actions)(x.astype(jnp.float32))
       v, a = jnp.zeros_like(q[:, :1]), q
     unflat = lambda t: t.reshape(lead + t.shape[1:])
     if return_parts:
@@ -327,7 +336,7 @@ def make_network(config: DQNConfig, num_actions: int, obs_ndim: int) -> QNetwork
                   conv_kernels=tuple(config.conv_kernels),
                   conv_strides=tuple(config.conv_strides),
                   mlp_features=tuple(config.mlp_features), hidden=config.hidden,
-                  dueling=config.dueling)
+                  dueling=config.dueling, compute_dtype=config.compute_dtype)
 
 
 def make_optimizer(config: DQNConfig) -> optax.GradientTransformation:

@@ -116,6 +116,25 @@ def test_uint8_pixels_are_scaled_inside_the_network():
   _allclose(net.apply(params, img), net.apply(params, img.astype(jnp.float32) / 255.0))
 
 
+def test_bfloat16_compute_matches_float32_with_float32_params():
+  kw = dict(num_actions=3, obs_ndim=3, conv_features=(8, 8, 8), conv_kernels=(3, 3, 3),
+            conv_strides=(2, 2, 1), hidden=16)
+  net32, net16 = dqn.QNetwork(**kw), dqn.QNetwork(**kw, compute_dtype='bfloat16')
+  img = jax.random.randint(jax.random.PRNGKey(4), (6, 12, 16, 3), 0, 256).astype(jnp.uint8)
+  params = net32.init(jax.random.PRNGKey(0), img)
+  # Same parameter tree, kept in float32 (Adam state and checkpoints are unchanged).
+  p16 = net16.init(jax.random.PRNGKey(0), img)
+  assert jax.tree.structure(p16) == jax.tree.structure(params)
+  assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(p16))
+  q32, q16 = net32.apply(params, img), net16.apply(params, img)
+  assert q16.dtype == jnp.float32
+  # bf16 has an 8-bit mantissa: ~0.4% relative per rounding, a few % after 4 layers.
+  scale = float(jnp.abs(q32).max())
+  assert 0 < float(jnp.abs(q16 - q32).max()) < 0.05 * scale
+  with pytest.raises(ConfigError, match='compute_dtype'):
+    dqn.DQNConfig(compute_dtype='float16')
+
+
 def test_huber_and_gradient_clipping():
   x = jnp.array([-3.0, -0.5, 0.0, 0.5, 3.0])
   _allclose(optax.huber_loss(x, delta=1.0), [2.5, 0.125, 0.0, 0.125, 2.5])

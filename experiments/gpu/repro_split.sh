@@ -2,11 +2,10 @@
 # The Turtlebot reproduction split over three device calls of < 10 minutes each, on one
 # machine kept warm between them (runs/ persists), or on a fresh one: call 2 and 3 then
 # unpack the run directories that earlier calls returned, carried in .carry/.
-#   part 1: pi1 and pi2 (MIN minutes each)      -> $OUT/pi1.tgz pi2.tgz
-#   part 2: single, the meta-policy, eval-table -> $OUT/single.tgz meta.tgz table.tgz
-#   part 2b: the meta-policy and eval-table, no single policy (short of device time)
-#   part one: pi1, pi2, the meta-policy and eval-table in one call (no single policy)
-#   part 3: the benchmark                       -> $OUT/bench_render.json
+#   part 1: pi1, pi2, single (MIN minutes each)  -> $OUT/pi1.tgz pi2.tgz single.tgz
+#   part 2: the meta-policy, eval-table          -> $OUT/meta.tgz table.tgz
+#   part 3: the benchmark                        -> $OUT/bench_render.json
+#   part diag: renderer variants and kernels, training f32 vs bf16 -> $OUT/diag.tgz
 source experiments/gpu/session1.sh none
 R=runs/repro
 mkdir -p $R
@@ -17,26 +16,18 @@ for t in .carry/*.tgz; do
 done
 py() { python3 "$@" 2>&1 | tr '\r' '\n' | grep -v '^ *$' | grep -v '%|' | tee -a $log | tail -${TAILN:-25}; }
 rep() { py experiments/reproduce_turtlebot.py --out $R --preset gpu --no-video "$@"; }
-pack() { for p in "$@"; do tar czf $OUT/$p.tgz -C $R --exclude="$p/tb" $p; done; cp $R/timings.json $OUT/; }
+# Only the best checkpoint travels (last = params + target + Adam: ~27 MB, over $OUT's 16 MB a file).
+pack() { for p in "$@"; do tar czf $OUT/$p.tgz -C $R --exclude="$p/tb" --exclude="$p/checkpoints/last" $p; done; cp $R/timings.json $OUT/; }
 case ${1:?part} in
-  1) rep --stages low --low-runs pi1 pi2 --low-steps 60000000 --minutes-per-policy ${MIN:-3.6}
-     pack pi1 pi2 ;;
-  2) rep --stages low --low-runs single --low-steps 60000000 --minutes-per-policy ${MIN:-3.6}
-     rep --stages meta --meta-steps 5000000 --minutes-per-policy ${META_MIN:-3}
-     pack single meta
-     TAILN=40 rep --stages table --no-sweep
-     tar czf $OUT/table.tgz -C $R table timings.json ;;
-  2b) # when device time is short: no single compound policy
-     rep --stages meta --meta-steps 5000000 --minutes-per-policy ${META_MIN:-1.5}
+  1) # pi1, pi2 and the single compound policy, MIN minutes each, each packed when done
+     for p in pi1 pi2 single; do
+       rep --stages low --low-runs $p --low-steps 60000000 --minutes-per-policy ${MIN:-2.0}
+       pack $p
+     done ;;
+  2) # the meta-policy (META_MIN minutes) and the 1000-episode table (SWEEP= adds the N sweep)
+     rep --stages meta --minutes-per-policy ${META_MIN:-2.6}
      pack meta
-     TAILN=40 rep --stages table --no-sweep --no-single
-     tar czf $OUT/table.tgz -C $R table timings.json ;;
-  one) # everything but the single policy in one call (MIN per low-level policy)
-     rep --stages low --low-runs pi1 pi2 --low-steps 60000000 --minutes-per-policy ${MIN:-2.3}
-     pack pi1 pi2
-     rep --stages meta --meta-steps 5000000 --minutes-per-policy ${META_MIN:-1.2}
-     pack meta
-     TAILN=40 rep --stages table --no-sweep --no-single
+     TAILN=40 rep --stages table ${SWEEP---no-sweep}
      tar czf $OUT/table.tgz -C $R table timings.json ;;
   3) timeout ${BENCH_S:-150} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
        --sections physics render --json $OUT/bench_render.json 2>&1 | tail -12 ;;
@@ -48,5 +39,16 @@ case ${1:?part} in
      cp $R/pi1/metrics.jsonl $OUT/metrics_pi1.jsonl
      timeout ${HEX_S:-80} python3 -m mjxnav.cli bench --env hexapod-terrain \
        --num-envs 2048 --sections physics --json $OUT/bench_hexapod.json 2>&1 | tail -6 ;;
+  diag) # where the time goes: the renderer's variants and kernels, training with the
+     # network in float32 vs bfloat16 -> $OUT/diag.tgz
+     D=/tmp/diag; mkdir -p $D
+     timeout ${PROF_S:-150} python3 experiments/render_profile.py --num-envs 2048 16384 \
+       --json $D/render_profile.json --hlo $D/render_hlo.txt 2>&1 | tail -40
+     for dt in float32 bfloat16; do
+       timeout ${TRAIN_S:-100} python3 -m mjxnav.cli bench --env turtlebot-env1 --num-envs 2048 \
+         --sections train --set batch_size=512 --set updates_per_iteration=4 --set n_step=3 \
+         --set compute_dtype=$dt --json $D/bench_train_$dt.json 2>&1 | tail -4
+     done
+     gzip $D/render_hlo.txt; tar czf $OUT/diag.tgz -C /tmp diag ;;
 esac
 ls -la $OUT

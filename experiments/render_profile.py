@@ -1,0 +1,129 @@
+"""Where the renderer's time goes: variants of one frame, timed, plus the compiled HLO.
+
+    python experiments/render_profile.py --num-envs 16384 --json runs/render_profile.json
+    python experiments/render_profile.py --num-envs 64 --hlo runs/render_hlo.txt   # CPU check
+
+On the Turtlebot compound course (as `bench_render.py --scene course:compound`), times
+`jax.vmap` of:
+
+  full        render (columns, textured, lit: what the env's camera does)
+  nearest     the same with nearest-texel sampling (one texel fetch, not 4 x mip level)
+  untextured  the same with textures off (flat material colours)
+  unlit       textured, with only ambient light (no model lights, no headlight)
+  depth       the cast alone (`Renderer.depth`: no surface records, no shading)
+
+and, from the compiled executable of `full`, counts the kernels (fusions and other
+top-level instructions of the entry computation) and the bytes each writes per frame:
+the intermediates that go through device memory between kernels. Their sum against
+the card's memory bandwidth bounds the frame rate from below (docs/PERFORMANCE.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import re
+import sys
+
+import jax
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from experiments import bench_render  # noqa: E402
+from mjxnav.renderer import Renderer  # noqa: E402
+
+_BYTES = {'pred': 1, 's8': 1, 'u8': 1, 's16': 2, 'u16': 2, 'f16': 2, 'bf16': 2,
+          's32': 4, 'u32': 4, 'f32': 4, 's64': 8, 'u64': 8, 'f64': 8}
+_SHAPE = re.compile(r'\b(pred|[suf]\d+|bf16)\[([\d,]*)\]')
+
+
+def _shape_bytes(text: str) -> int:
+  """Bytes of every array shape in an HLO result type (tuples summed)."""
+  total = 0
+  for dt, dims in _SHAPE.findall(text):
+    n = 1
+    for d in filter(None, dims.split(',')):
+      n *= int(d)
+    total += n * _BYTES.get(dt, 4)
+  return total
+
+
+def kernel_summary(hlo: str, frames: int) -> dict:
+  """Top-level instructions of the ENTRY computation and the bytes they write per frame."""
+  entry = hlo[hlo.index('ENTRY'):]
+  entry = entry[:entry.index('\n}')]
+  kinds = collections.Counter()
+  rows = []
+  for line in entry.splitlines()[1:]:
+    m = re.match(r'\s*(?:ROOT )?%?([\w.\-]+) = (.*?) (\w[\w\-]*)\(', line)
+    if not m:
+      continue
+    name, rtype, op = m.groups()
+    if op in ('parameter', 'constant', 'get-tuple-element', 'tuple', 'bitcast'):
+      continue
+    kind = op
+    if op == 'fusion':
+      k = re.search(r'kind=(\w+)', line)
+      kind = f'fusion:{k.group(1) if k else "?"}'
+      callee = re.search(r'calls=%?([\w.\-]+)', line)
+      name = callee.group(1) if callee else name
+    kinds[kind] += 1
+    rows.append((_shape_bytes(rtype) / frames, kind, name))
+  rows.sort(reverse=True)
+  return {'kernels': sum(kinds.values()), 'by_kind': dict(kinds),
+          'bytes_written_per_frame': sum(r[0] for r in rows),
+          'largest': [{'bytes_per_frame': b, 'kind': k, 'name': n} for b, k, n in rows[:25]]}
+
+
+def main(argv=None):
+  p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+  p.add_argument('--num-envs', type=int, nargs='+', default=[64])
+  p.add_argument('--course', default='compound')
+  p.add_argument('--repeats', type=int, default=5)
+  p.add_argument('--json', default=None)
+  p.add_argument('--hlo', default=None, help='write the optimised HLO of `full` here')
+  args = p.parse_args(argv)
+
+  m, camera, segs = bench_render.make_scene(f'course:{args.course}', 60)
+  base = Renderer.build(m, camera, 64, 48, method='columns', exclude_bodies=('robot',))
+  variants = {
+      'full': (base, 'render'),
+      'nearest': (base.replace(texture_filter='nearest'), 'render'),
+      'untextured': (base.replace(has_textures=False), 'render'),
+      'unlit': (base.replace(lights=(), headlight=None, global_ambient=0.6), 'render'),
+      'depth': (base, 'depth'),
+  }
+  out = {'device': str(jax.devices()[0]), 'jax': jax.__version__,
+         'describe': base.describe(), 'results': []}
+  print(base.describe(), flush=True)
+  for b in args.num_envs:
+    batch = bench_render.batched_data(m, camera, segs, b)
+    row = {'num_envs': b}
+    for name, (r, fn_name) in variants.items():
+      fn = jax.jit(jax.vmap(getattr(r, fn_name)))
+      run, comp = bench_render._time(fn, batch, args.repeats)
+      row[name] = {'fps': b / run, 'ms': 1e3 * run, 'compile_s': comp}
+      if name == 'full':
+        hlo = fn.lower(batch).compile().as_text()
+        row['full']['hlo'] = kernel_summary(hlo, b)
+        if args.hlo:
+          with open(args.hlo, 'w') as f:
+            f.write(hlo)
+      print(f'envs={b:6d} {name:10s} {b / run:12,.0f} frames/s  {1e3 * run:8.2f} ms'
+            f'  (compile {comp:.1f} s)', flush=True)
+    s = row['full']['hlo']
+    print(f'  full: {s["kernels"]} kernels {s["by_kind"]}; writes '
+          f'{s["bytes_written_per_frame"] / 1e3:.1f} kB per frame between kernels', flush=True)
+    for k in s['largest'][:12]:
+      print(f'    {k["bytes_per_frame"] / 1e3:8.1f} kB/frame  {k["kind"]:18s} {k["name"]}')
+    out['results'].append(row)
+  if args.json:
+    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+    with open(args.json, 'w') as f:
+      json.dump(out, f, indent=1)
+
+
+if __name__ == '__main__':
+  main()
