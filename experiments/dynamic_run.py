@@ -52,7 +52,7 @@ PRESETS = {
     'gpu': dict(meta_steps=5_000_000, num_envs=2048, episodes=1000, n_steps=2, minutes=4.0,
                 dqn=['burn_in=50000', 'replay_size=1000000', 'batch_size=512',
                      'updates_per_iteration=4', 'iterations_per_chunk=100',
-                     'target_update_period=500', 'n_step=3', 'learning_rate=0.0001',
+                     'target_update_period=500', 'learning_rate=0.0001',
                      'epsilon_decay_steps=1000000', 'eval_every=500000',
                      'eval_episodes=512', 'keep_checkpoints=1']),
 }

@@ -38,10 +38,10 @@ PRESETS = {
                      'batch_size=64', 'updates_per_iteration=1', 'target_update_period=1000',
                      'iterations_per_chunk=100', 'eval_episodes=64', 'learning_rate=0.0001',
                      'keep_checkpoints=1']),
-    # One H100, ~150k env-steps/s end to end. 3-step returns and a target sync every 500
-    # updates: with 1-step targets and a 2,000-update period, values look ahead about one
-    # step per sync, too few syncs in minutes of training to learn to turn before a wall
-    # (docs/RESULTS.md, the CPU study of the target period and n). The meta-policy's
+    # One H100, ~150k env-steps/s end to end. A target sync every 500 updates: values
+    # look ahead about one more step per sync, and 2,000 updates between syncs left too
+    # few syncs in minutes of training to learn to turn before a wall (docs/RESULTS.md,
+    # the CPU study of the target period and n-step returns). The meta-policy's
     # iterations are 10x dearer in env steps, so it does 16 updates per iteration.
     'gpu': dict(elementary=('turtlebot-env1', 'turtlebot-env2'), compound='turtlebot-compound',
                 low_steps=20_000_000, meta_steps=2_400_000, num_envs=2048, meta_envs=2048,
@@ -49,7 +49,7 @@ PRESETS = {
                 meta_eval_every=600_000,
                 dqn=['burn_in=50000', 'epsilon_decay_steps=2000000', 'replay_size=1000000',
                      'batch_size=512', 'updates_per_iteration=4', 'target_update_period=500',
-                     'n_step=3', 'iterations_per_chunk=250', 'eval_episodes=512',
+                     'iterations_per_chunk=250', 'eval_episodes=512',
                      'learning_rate=0.0001', 'keep_checkpoints=1'],
                 meta_dqn=['updates_per_iteration=16']),
 }

@@ -46,7 +46,7 @@ case ${1:?part} in
        --json $D/render_profile.json --hlo $D/render_hlo.txt 2>&1 | tail -40
      for dt in float32 bfloat16; do
        timeout ${TRAIN_S:-100} python3 -m mjxnav.cli bench --env turtlebot-env1 --num-envs 2048 \
-         --sections train --set batch_size=512 --set updates_per_iteration=4 --set n_step=3 \
+         --sections train --set batch_size=512 --set updates_per_iteration=4 \
          --set compute_dtype=$dt --json $D/bench_train_$dt.json 2>&1 | tail -4
      done
      gzip $D/render_hlo.txt; tar czf $OUT/diag.tgz -C /tmp diag ;;
