@@ -38,6 +38,18 @@ PRESETS = {
                      'batch_size=64', 'updates_per_iteration=1', 'target_update_period=1000',
                      'iterations_per_chunk=100', 'eval_episodes=64', 'learning_rate=0.0001',
                      'keep_checkpoints=1']),
+    # The whole hierarchy on 2 CPU cores from a 64-ray LIDAR instead of the camera
+    # (~3.5k env-steps/s; the pixel nets are ~100x slower to train on a CPU). The
+    # layouts differ (straights vs winding), the themes are invisible to a LIDAR.
+    'cpu-lidar': dict(elementary=('turtlebot-env1', 'turtlebot-env2'), compound='turtlebot-compound',
+                      low_steps=1_000_000, meta_steps=100_000, num_envs=64, meta_envs=64,
+                      episodes=256, n_steps=10, sweep=(3, 10, 30), eval_every=100_000,
+                      meta_eval_every=25_000, env=dict(obs='lidar', lidar_rays=64),
+                      dqn=['burn_in=5000', 'epsilon_decay_steps=250000', 'replay_size=200000',
+                           'batch_size=64', 'updates_per_iteration=1', 'target_update_period=500',
+                           'iterations_per_chunk=250', 'eval_episodes=128', 'learning_rate=0.0001',
+                           'keep_checkpoints=1'],
+                      meta_dqn=['updates_per_iteration=4']),
     # One H100, ~150k env-steps/s end to end. A target sync every 500 updates: values
     # look ahead about one more step per sync, and 2,000 updates between syncs left too
     # few syncs in minutes of training to learn to turn before a wall (docs/RESULTS.md,
@@ -85,7 +97,7 @@ def main(argv=None):
   os.makedirs(out, exist_ok=True)
   timings = StageTimings(out, str(jax.devices()[0]))
   stamp = timings.stamp
-  image = cfg.get('env', {})  # camera size of every env in the preset
+  image = cfg.get('env', {})  # observation settings (camera size, LIDAR) of every env
   env_kwargs = {'random_start_fraction': 0.9, **image, **_parse_env_overrides(args.env_set)}
 
   limit = 60 * args.minutes_per_policy if args.minutes_per_policy else None

@@ -163,6 +163,24 @@ def _report_training(res):
   print(f'checkpoints and logs: {res.out_dir}')
 
 
+def cmd_plot(args):
+  import os
+  from mjxnav import runner, viz
+  from mjxnav.errors import ConfigError
+  labels = args.labels or [os.path.basename(os.path.normpath(r)) for r in args.runs]
+  if len(labels) != len(args.runs):
+    raise ConfigError(f'--labels gives {len(labels)} labels for {len(args.runs)} runs')
+  runs = [(label, runner.read_metrics(r)) for label, r in zip(labels, args.runs)]
+  metrics = args.metrics or list(viz.CURVE_METRICS)
+  known = set().union(*(set(row) for _, rows in runs for row in rows))
+  missing = [m for m in metrics if m not in known]
+  if missing:
+    raise ConfigError(f'no run logged {", ".join(missing)}; keys in these runs: '
+                      f'{", ".join(sorted(k for k in known if "/" in k))}')
+  print(viz.save_figure(viz.learning_curves(runs, metrics), args.out))
+  return 0
+
+
 def cmd_eval(args):
   import json
   from mjxnav import envs, runner
@@ -379,6 +397,19 @@ def build_parser() -> argparse.ArgumentParser:
   s.add_argument('--no-video', action='store_true')
   s.add_argument('--out', required=True, help='output directory')
   s.set_defaults(fn=cmd_eval_table)
+
+  s = sub.add_parser('plot', help='learning curves of training runs to a PNG',
+                     description='Plots metrics.jsonl of one or more `train` / '
+                                 '`train-meta` run directories against env steps: '
+                                 'greedy evaluation success and return, training return '
+                                 'and loss by default.')
+  s.add_argument('runs', nargs='+', metavar='RUN', help='run directories')
+  s.add_argument('--labels', nargs='+', help='legend labels (default: the directory names)')
+  s.add_argument('--metrics', nargs='+', metavar='KEY',
+                 help='metrics.jsonl keys to plot (default: eval/success_rate '
+                      'eval/return_mean train/return_mean train/loss)')
+  s.add_argument('--out', required=True, help='output PNG path')
+  s.set_defaults(fn=cmd_plot)
 
   s = sub.add_parser('bench', help='benchmarks: physics, env+camera, renderer vs mjx.ray, training, meta-step',
                      description='Times each section on the same machine and scene and '

@@ -230,6 +230,24 @@ def _make_env(env, env_kwargs):
   return env, getattr(env, 'name', type(env).__name__)
 
 
+def read_metrics(run_dir: str | os.PathLike) -> list[dict]:
+  """The rows of a run's metrics.jsonl (one per chunk), skipping a line cut by a crash.
+
+  Raises CheckpointError when the directory has no metrics.jsonl (not a training run).
+  """
+  path = Path(run_dir) / 'metrics.jsonl'
+  if not path.exists():
+    raise CheckpointError(f'{run_dir} has no metrics.jsonl: not a `mjxnav train` or '
+                          '`train-meta` run directory')
+  rows = []
+  for line in path.read_text().splitlines():
+    try:
+      rows.append(json.loads(line))
+    except json.JSONDecodeError:
+      pass
+  return rows
+
+
 def _truncate_jsonl(path: Path, max_step: int) -> None:
   if not path.exists():
     return

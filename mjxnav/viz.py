@@ -101,6 +101,40 @@ def activation_map(course, paths: Sequence[tuple[str, np.ndarray, np.ndarray]],
   return fig
 
 
+CURVE_METRICS = ('eval/success_rate', 'eval/return_mean', 'train/return_mean', 'train/loss')
+
+
+def learning_curves(runs: Sequence[tuple[str, Sequence[dict]]],
+                    metrics: Sequence[str] = CURVE_METRICS, x: str = 'env_steps'):
+  """One panel per metric, one line per run, against `x` (env steps by default).
+
+  `runs` are (label, metrics.jsonl rows) pairs (`runner.read_metrics`); a metric a run
+  never logged is left out of its panel (eval/* rows exist only where it evaluated).
+  """
+  plt = _plt()
+  cols = min(2, len(metrics))
+  rows = -(-len(metrics) // cols)
+  fig, axes = plt.subplots(rows, cols, figsize=(6.0 * cols, 3.6 * rows), squeeze=False)
+  for ax, metric in zip(axes.flat, metrics):
+    for i, (label, data) in enumerate(runs):
+      pts = [(r[x], r[metric]) for r in data if metric in r and x in r]
+      if pts:
+        xs, ys = zip(*pts)
+        ax.plot(xs, ys, 'o-' if metric.startswith('eval/') else '-', ms=3, lw=1.4,
+                color=POLICY_COLOURS[i % len(POLICY_COLOURS)] if len(runs) <= 5 else None,
+                label=label)
+    ax.set_title(metric)
+    ax.set_xlabel(x.replace('_', ' '))
+    ax.grid(alpha=0.3)
+    if metric.endswith('success_rate'):
+      ax.set_ylim(-0.02, 1.02)
+  for ax in list(axes.flat)[len(metrics):]:
+    ax.axis('off')
+  axes.flat[0].legend(fontsize=8)
+  fig.tight_layout()
+  return fig
+
+
 def write_video(path: str, frames: Sequence[np.ndarray], fps: int = 10) -> str:
   """Writes uint8 (H, W, 3) frames as MP4 (imageio-ffmpeg) or, failing that, GIF."""
   import imageio.v2 as imageio

@@ -180,3 +180,25 @@ def test_several_seeds_run_and_load_the_best_seed(tmp_path):
   single = jax.tree.map(lambda x: x[meta['seed_index']], res.state.params)
   assert _equal_trees(params, single)
   runner.greedy_policy(params, meta).act((), jnp.zeros(1), jax.random.PRNGKey(0))
+
+
+def test_plot_draws_the_logged_curves_and_names_bad_input(straight, tmp_path):
+  from mjxnav import cli, viz
+  out, _ = straight
+  rows = runner.read_metrics(out)
+  fig = viz.learning_curves([('a', rows)], ['eval/success_rate', 'train/loss'])
+  (line,) = fig.axes[0].lines
+  np.testing.assert_array_equal(line.get_xdata(), [r['env_steps'] for r in rows])
+  np.testing.assert_allclose(line.get_ydata(), [r['eval/success_rate'] for r in rows])
+  # A line cut by a crash is skipped, not fatal.
+  cut = tmp_path / 'cut'
+  cut.mkdir()
+  text = (out / 'metrics.jsonl').read_text()
+  (cut / 'metrics.jsonl').write_text(text + text.splitlines()[0][:20])
+  assert len(runner.read_metrics(cut)) == len(rows)
+  png = tmp_path / 'curves.png'
+  assert cli.main(['plot', str(out), str(cut), '--out', str(png)]) == 0
+  assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+  assert cli.main(['plot', str(tmp_path / 'nope'), '--out', str(png)]) == 2
+  assert cli.main(['plot', str(out), '--metrics', 'eval/nope', '--out', str(png)]) == 2
+  assert cli.main(['plot', str(out), '--labels', 'x', 'y', '--out', str(png)]) == 2
