@@ -71,32 +71,38 @@ def cmd_render(args):
   if not hasattr(env, 'course') or not hasattr(env.course, 'draw'):
     from mjxnav.errors import ConfigError
     raise ConfigError(f'env {args.env!r} has no course map to draw; pick a turtlebot-* '
-                      'env (see `mjxnav envs`)')
+                      'or hexapod-* env (see `mjxnav envs`)')
   course = env.course
   frames = []
   pose = None
   renderer = getattr(env, 'renderer', None)
+  if hasattr(course, 'start_pose'):   # maze courses of cells (Turtlebot)
+    cells = np.linspace(0, max(course.n - 2, 0), max(args.views, 1)).round().astype(int)
+    views = [(f'cell {k}', *course.start_pose(int(k))) for k in cells]
+  else:                                # straight courses along x (hexapod): keep the yaw
+    xs = np.linspace(course.start_x, course.goal_x, max(args.views, 1) + 1)[:-1]
+    views = [(f'x = {x:.2f} m', np.array([x, 0.0]), None) for x in xs]
+  pose = (*views[0][1], views[0][2] or 0.0)
   if renderer is not None and args.views > 0:
-    cells = np.linspace(0, max(course.n - 2, 0), args.views).round().astype(int)
     render = jax.jit(renderer.render)
     make = jax.jit(env.make_data)
     reset = jax.jit(env.reset)
     state = reset(jax.random.PRNGKey(args.seed))
     qpos0 = np.asarray(state.pipeline_state.qpos)
-    for k in cells:
-      xy, yaw = course.start_pose(int(k))
+    camera = env.mj_model.camera(renderer.camera_id).name
+    for label, xy, yaw in views:
       qpos = qpos0.copy()
       qpos[:2] = xy
-      qpos[3:7] = np.asarray(base.quat_mul(base.yaw_quat(np.float32(yaw)),
-                                           np.asarray(env._quat0)))
+      if yaw is not None:
+        qpos[3:7] = np.asarray(base.quat_mul(base.yaw_quat(np.float32(yaw)),
+                                             np.asarray(env._quat0)))
       data = make(np.asarray(qpos, np.float32))
       rgb, _ = render(data)
-      frames.append((f'cell {k}: mjxnav', np.asarray(rgb)))
+      frames.append((f'{label}: mjxnav', np.asarray(rgb)))
       if args.mujoco:
-        ref = viz.mujoco_camera_image(env.mj_model, qpos, 'front', rgb.shape[1], rgb.shape[0])
+        ref = viz.mujoco_camera_image(env.mj_model, qpos, camera, rgb.shape[1], rgb.shape[0])
         if ref is not None:
-          frames.append((f'cell {k}: mujoco.Renderer', ref))
-    pose = (*course.start_pose(0)[0], course.start_pose(0)[1])
+          frames.append((f'{label}: mujoco.Renderer', ref))
   fig = viz.course_figure(course, title=f'{args.env}', frames=frames, pose=pose)
   print(viz.save_figure(fig, args.out))
 

@@ -59,12 +59,16 @@ def course_figure(course, title: str = '', frames: Sequence[tuple[str, np.ndarra
     x, y, yaw = pose
     ax.plot(x, y, 'o', color='red', ms=6)
     ax.arrow(x, y, 0.2 * np.cos(yaw), 0.2 * np.sin(yaw), width=0.015, color='red')
-  from matplotlib.patches import Patch
-  from mjxnav.arena import THEMES
-  handles = [Patch(color=np.array(t.floor_rgb) / 255, label=f'region {i}: {t.name}')
-             for i, t in enumerate(THEMES) if i in set(course.regions.tolist())]
-  ax.legend(handles=handles, loc='best', fontsize=8)
-  ax.set_title(title or f'course {course.spec.name} (seed {course.seed})')
+  if hasattr(course, 'regions'):   # a maze course: its themes
+    from matplotlib.patches import Patch
+    from mjxnav.arena import THEMES
+    handles = [Patch(color=np.array(t.floor_rgb) / 255, label=f'region {i}: {t.name}')
+               for i, t in enumerate(THEMES) if i in set(course.regions.tolist())]
+    ax.legend(handles=handles, loc='best', fontsize=8)
+    ax.set_title(title or f'course {course.spec.name} (seed {course.seed})')
+  else:                            # others label what they draw (the hexapod's block)
+    ax.legend(loc='best', fontsize=8)
+    ax.set_title(title or f'course {course.name}')
   for i, (label, img) in enumerate(frames):
     a = fig.add_subplot(grid[i // cols, 1 + i % cols])
     a.imshow(img, interpolation='nearest')

@@ -365,3 +365,14 @@ def test_brax_ppo_learns_to_walk_forward_on_flat(monkeypatch):
   # Deterministic evals (8 episodes of 2 s) before and after training: the initial
   # policy about stands still; PPO finds forward motion (return is 100 per metre).
   assert returns[-1] > returns[0] + 5.0, returns
+
+
+def test_render_command_draws_the_terrain_course(tmp_path):
+  from mjxnav import cli, viz
+  course = hexapod.make_course('terrain')
+  fig = viz.course_figure(course)
+  labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+  assert labels == ['obstacle region', 'block (6 cm)']
+  png = tmp_path / 'map.png'
+  assert cli.main(['render', '--env', 'hexapod-terrain', '--views', '0', '--out', str(png)]) == 0
+  assert png.read_bytes()[:4] == b'\x89PNG'
