@@ -4,6 +4,7 @@
 # unpack the run directories that earlier calls returned, carried in .carry/.
 #   part 1: pi1, pi2, single (MIN minutes each)  -> $OUT/pi1.tgz pi2.tgz single.tgz
 #   part 2: the meta-policy, eval-table          -> $OUT/meta.tgz table.tgz
+#   part one: pi1, pi2, meta, table without the single policy; part 1s: single + table
 #   part 3: the benchmark                        -> $OUT/bench_render.json
 #   part diag: renderer variants and kernels, training f32 vs bf16 -> $OUT/diag.tgz
 source experiments/gpu/session1.sh none
@@ -27,6 +28,21 @@ case ${1:?part} in
   2) # the meta-policy (META_MIN minutes) and the 1000-episode table (SWEEP= adds the N sweep)
      rep --stages meta --minutes-per-policy ${META_MIN:-2.6}
      pack meta
+     TAILN=40 rep --stages table ${SWEEP---no-sweep}
+     tar czf $OUT/table.tgz -C $R table timings.json ;;
+  one) # short of device time: pi1, pi2, the meta-policy and the table in one call (no
+     # single compound policy; part 1s adds it and the table again)
+     for p in pi1 pi2; do
+       rep --stages low --low-runs $p --low-steps 60000000 --minutes-per-policy ${MIN:-1.6}
+       pack $p
+     done
+     rep --stages meta --minutes-per-policy ${META_MIN:-1.6}
+     pack meta
+     TAILN=40 rep --stages table --no-sweep --no-single
+     tar czf $OUT/table.tgz -C $R table timings.json ;;
+  1s) # after part one: the single compound policy, then the full table
+     rep --stages low --low-runs single --low-steps 60000000 --minutes-per-policy ${MIN:-1.6}
+     pack single
      TAILN=40 rep --stages table ${SWEEP---no-sweep}
      tar czf $OUT/table.tgz -C $R table timings.json ;;
   3) timeout ${BENCH_S:-150} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
