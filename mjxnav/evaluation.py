@@ -120,7 +120,8 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
             'results': summary}
   (out / 'results.json').write_text(json.dumps(record, indent=1))
   files = [out / 'table.md', out / 'results.json']
-  files.append(write_activation_maps(meta, results, names, out / 'activation_map.png'))
+  # Only the low-level policies: the single compound policy is run alone, never picked.
+  files.append(write_activation_maps(meta, results, names[:len(low)], out / 'activation_map.png'))
   if video and LEARNED in selectors:
     files.append(write_episode_video(env_name, low, n_steps, meta_dir, out / 'episode.mp4',
                                      env_kwargs=env_kwargs, seed=seed))

@@ -1128,9 +1128,6 @@ class Renderer:
   # -------------------------------------------------------------------- shading
   def _texture(self, s, t, tex, lod):
     """Samples texture `tex` (P,) at (s, t) in repeat units (GL_REPEAT) -> (P, 3)."""
-    # Materialise the texture coordinates once: fused into each texel gather, XLA would
-    # recompute the whole material chain (layers, floor, selects) per gather.
-    s, t, tex, lod = jax.lax.optimization_barrier((s, t, tex, lod))
     if self.texture_filter == 'mipmap':
       level = jnp.clip(jnp.floor(lod + 0.5), 0, self.tex_nlev[tex] - 1).astype(jnp.int32)
     else:
@@ -1144,7 +1141,6 @@ class Renderer:
     t = t - jnp.floor(t)
 
     def fetch(i):
-      """Texels at flat indices i (P, k) -> float32 (P, k, 3) in [0, 1]; one gather."""
       v = self.texels[i]
       return jnp.stack([(v >> 16) & 255, (v >> 8) & 255, v & 255], -1).astype(
           jnp.float32) * (1.0 / 255.0)
@@ -1152,7 +1148,7 @@ class Renderer:
     if self.texture_filter == 'nearest':
       col = jnp.clip((s * w).astype(jnp.int32), 0, w - 1)
       row = jnp.clip((t * h).astype(jnp.int32), 0, h - 1)
-      return fetch((off + row * w + col)[:, None])[:, 0]
+      return fetch(off + row * w + col)
     x = s * w - 0.5
     y = t * h - 0.5
     x0, y0 = jnp.floor(x), jnp.floor(y)
@@ -1163,11 +1159,8 @@ class Renderer:
     r0 = jnp.where(r0 < 0, r0 + h, r0)
     c1 = jnp.where(c0 + 1 >= w, 0, c0 + 1)
     r1 = jnp.where(r0 + 1 >= h, 0, r0 + 1)
-    # The 4 texels in one gather (4 gathers would each recompute the index math).
-    q = fetch(jnp.stack([off + r0 * w + c0, off + r0 * w + c1,
-                         off + r1 * w + c0, off + r1 * w + c1], -1))     # (P, 4, 3)
-    top = q[:, 0] * (1 - fx) + q[:, 1] * fx
-    bot = q[:, 2] * (1 - fx) + q[:, 3] * fx
+    top = fetch(off + r0 * w + c0) * (1 - fx) + fetch(off + r0 * w + c1) * fx
+    bot = fetch(off + r1 * w + c0) * (1 - fx) + fetch(off + r1 * w + c1) * fx
     return top * (1 - fy) + bot * fy
 
   def _shade(self, data, o, dirs, t, rec, fwd):
