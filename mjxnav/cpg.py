@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -210,6 +210,7 @@ class GaitPolicy:
   name: str
   params: GaitParams
   dt: float = CONTROL_DT
+  uses_obs: ClassVar[bool] = False  # open loop: a MetaEnv need not render every step
 
   def init(self, key: jax.Array) -> CpgState:
     del key  # Deterministic: locked tripod, ramping up from the standing pose.

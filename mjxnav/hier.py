@@ -28,7 +28,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import Any, Callable, Mapping, Protocol, Sequence, runtime_checkable
+from typing import Any, Callable, ClassVar, Mapping, Protocol, Sequence, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -51,7 +51,10 @@ class LowLevelPolicy(Protocol):
   `act(pstate, obs, key) -> (action, pstate)` picks one env action for one env
   (unbatched; vmap over envs). Both are pure and jit-able. Policies whose states have
   the same pytree structure can hand their state over on a switch (the CPG gaits do:
-  the oscillators keep their phase when the gait changes).
+  the oscillators keep their phase when the gait changes). An optional `uses_obs`
+  attribute (default True) says whether `act` reads `obs`: when no policy of a MetaEnv
+  does and the env offers `observation(state)`, the N low-level steps skip the
+  camera and the meta-step renders once, at its end.
   """
 
   name: str
@@ -68,6 +71,7 @@ class ConstantPolicy:
   """Always the same env action (a probe, and a baseline for tests)."""
   action: Any
   name: str = 'constant'
+  uses_obs: ClassVar[bool] = False
 
   def init(self, key):
     del key
@@ -110,7 +114,7 @@ class MetaEnv(brax_base.Env):
 
   def __init__(self, env, policies: Sequence[LowLevelPolicy], n_steps: int,
                share_state: bool | None = None, trace_obs: bool = False,
-               trace_info: Sequence[str] = ()):
+               trace_info: Sequence[str] = (), lazy_obs: bool | None = None):
     if n_steps < 1:
       raise ConfigError(f'the meta-step length N must be >= 1, got {n_steps}')
     if not policies:
@@ -129,6 +133,14 @@ class MetaEnv(brax_base.Env):
     self.share_state = _same_structure(states) if share_state is None else bool(share_state)
     if self.share_state and not _same_structure(states):
       raise ConfigError('share_state needs policies whose states have one structure')
+    # Observe only at the meta-step's end when no policy looks at the observations
+    # in between (None = whenever possible): N renders become one.
+    can = (not self.trace_obs and callable(getattr(env, 'observation', None)) and
+           not any(getattr(p, 'uses_obs', True) for p in self.policies))
+    if lazy_obs and not can:
+      raise ConfigError('lazy_obs needs policies that ignore obs (uses_obs=False), an env '
+                        'with observation(state), and trace_obs off')
+    self.lazy_obs = can if lazy_obs is None else bool(lazy_obs)
     self._check_obs()
 
   def _check_obs(self):
@@ -220,6 +232,8 @@ class MetaEnv(brax_base.Env):
       inner, pstates, done, ret, duration = carry
       a, new_pstates = self._act(index, pstates, inner.obs, k)
       stepped = self.env.step(inner, a)
+      if self.lazy_obs:  # the step's observation is dead code: XLA drops the render
+        stepped = stepped.replace(obs=inner.obs)
       alive = 1.0 - done
       keep = lambda new, old: jnp.where(done > 0, old, new)  # nothing moves after done
       inner2 = jax.tree.map(keep, stepped, inner)
@@ -238,6 +252,8 @@ class MetaEnv(brax_base.Env):
               jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32))
     (inner, pstates, done, ret, duration), trace = jax.lax.scan(
         body, carry0, jax.random.split(key, self.n_steps))
+    if self.lazy_obs:
+      inner = inner.replace(obs=self.env.observation(inner))
     info = dict(state.info)
     info.update(self._meta_info(inner, pstates, duration, index, trace))
     info['rng'] = rng

@@ -376,3 +376,34 @@ def test_render_command_draws_the_terrain_course(tmp_path):
   png = tmp_path / 'map.png'
   assert cli.main(['render', '--env', 'hexapod-terrain', '--views', '0', '--out', str(png)]) == 0
   assert png.read_bytes()[:4] == b'\x89PNG'
+
+
+def test_meta_env_renders_once_per_meta_step_for_open_loop_gaits():
+  """CPG gaits ignore the camera: a MetaEnv renders only at the meta-step's end, and
+  gives exactly what rendering at every low-level step gives."""
+  env = mjxnav.make('hexapod-terrain', obs='rgb', width=16, height=12, reset_noise=0.0)
+  gaits = list(env.named_policies().values())
+  lazy = hier.MetaEnv(env, gaits, n_steps=3)
+  eager = hier.MetaEnv(env, gaits, n_steps=3, lazy_obs=False)
+  assert lazy.lazy_obs and not eager.lazy_obs
+
+  def run(meta, key):
+    s = meta.reset(key)
+    out = []
+    for a in (0, 1):
+      s = meta.step(s, jnp.int32(a))
+      out.append((s.obs, s.reward, s.done, s.info['xy']))
+    return out
+
+  key = jax.random.PRNGKey(0)
+  fns = {name: jax.jit(lambda k, m=m: run(m, k)).lower(key).compile()
+         for name, m in (('lazy', lazy), ('eager', eager))}
+  got, want = fns['lazy'](key), fns['eager'](key)
+  for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  assert np.asarray(got[1][0]).std() > 0  # a real image, not a blank
+  # XLA counts a loop body once: the eager body holds a render, the lazy one none.
+  flops = {k: f.cost_analysis()['flops'] for k, f in fns.items()}
+  assert flops['lazy'] < 0.9 * flops['eager'], flops
+  with pytest.raises(ConfigError, match='lazy_obs'):
+    hier.MetaEnv(env, gaits, n_steps=3, trace_obs=True, lazy_obs=True)

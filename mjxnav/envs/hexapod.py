@@ -364,6 +364,11 @@ class HexapodEnv(MjxEnv):
     return state.replace(pipeline_state=data, obs=obs, reward=reward.astype(jnp.float32),
                          done=done.astype(jnp.float32), metrics=metrics, info=info)
 
+  def observation(self, state: State):
+    """The observation `step` gives for `state` (what a MetaEnv asks for once per
+    meta-step when its low-level policies ignore observations)."""
+    return sanitize(self._obs(state.pipeline_state), state.info['fault'] > 0)
+
   # -- helpers ----------------------------------------------------------------------
 
   # The torso pose comes from qpos, not xpos/xmat: after `mjx.step` those still hold
