@@ -41,7 +41,7 @@ CASES = [
     ('unknown-bench-section', 'bench --env probe-constant --sections nope',
      r'unknown bench section\(s\) nope; known: '),
     ('render-no-course', 'render --env probe-constant --out {new}.png',
-     r'has no course map to draw; pick a turtlebot-\* env'),
+     r'has no course map to draw; pick a turtlebot-\* or hexapod-\* env'),
     # Out-of-range values.
     ('negative-steps', 'train --env probe-constant --out {new} --steps -5',
      r'total_steps must be >= 1, got -5'),

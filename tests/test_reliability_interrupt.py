@@ -89,6 +89,12 @@ def _kill_once(out, log, rng, sig, mode, budget_s, tally, extra):
   if sig == signal.SIGKILL:
     tally['saves_cut_by_SIGKILL'] += bool(rc.tmp_dirs(out))
   newest = _check_after_kill(out, tally)
+  if (sig != signal.SIGKILL and rcode == 0 and newest == rc.STEPS
+      and 'interrupted; resume with --resume' not in text):
+    # The signal landed after the last chunk (the process was exiting): a finished run.
+    tally['finished_before_kill'] += 1
+    _check_resume_line(log, before)
+    return newest, True
   if sig != signal.SIGKILL and rcode == 0:
     # Caught: the chunk finished, was logged and saved, and the run said so.
     tally['graceful_stops'] += 1
