@@ -141,9 +141,9 @@ def main(argv=None):
   if 'table' in args.stages:
     t0 = time.perf_counter()
     single = os.path.join(out, 'single') if not args.no_single else None
-    rec = evaluation.eval_table(cfg['compound'], low_dirs, meta_dir, os.path.join(out, 'table'),
-                                single=single, episodes=cfg['episodes'], video=not args.no_video,
-                                env_kwargs=image or None)
+    evaluation.eval_table(cfg['compound'], low_dirs, meta_dir, os.path.join(out, 'table'),
+                          single=single, episodes=cfg['episodes'], video=not args.no_video,
+                          env_kwargs=image or None)
     stamp('eval_table', t0)
   if 'table' in args.stages and not args.no_sweep:
     t0 = time.perf_counter()

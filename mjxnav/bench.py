@@ -25,7 +25,6 @@ from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from mjxnav._mjx import mjx
 
@@ -85,7 +84,6 @@ def bench_physics_and_env(env, name: str, num_envs: int, scan_steps: int = 10,
                           repeats: int = 5, action: int | None = 0) -> list[Row]:
   """Physics-only (mjx.step x substeps) vs the env step with observations."""
   states = _batched_reset(env, num_envs)
-  model = env.mjx_model
   ctrl = (env._wheels[action] if hasattr(env, '_wheels') else
           jnp.zeros((env.mj_model.nu,), jnp.float32))
 

@@ -74,7 +74,6 @@ def cmd_render(args):
                       'or hexapod-* env (see `mjxnav envs`)')
   course = env.course
   frames = []
-  pose = None
   renderer = getattr(env, 'renderer', None)
   if hasattr(course, 'start_pose'):   # maze courses of cells (Turtlebot)
     cells = np.linspace(0, max(course.n - 2, 0), max(args.views, 1)).round().astype(int)

@@ -158,7 +158,7 @@ class DQNConfig:
   hidden: int = 512
   dueling: bool = True
   # 'bfloat16': conv/dense math in bf16 (params, optimizer state and Q outputs stay
-  # float32): about half the network's time on a GPU; 'float32' is exact on CPU tests.
+  # float32), meant to cut the network's time on a GPU (not yet measured there).
   compute_dtype: Literal['float32', 'bfloat16'] = 'float32'
   # Runs (mjxnav.runner; `make_train` itself takes its key from `Trainer.init`).
   seed: int = 0

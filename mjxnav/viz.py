@@ -125,7 +125,7 @@ def learning_curves(runs: Sequence[tuple[str, Sequence[dict]]],
       if pts:
         xs, ys = zip(*pts)
         ax.plot(xs, ys, 'o-' if metric.startswith('eval/') else '-', ms=3, lw=1.4,
-                color=POLICY_COLOURS[i % len(POLICY_COLOURS)] if len(runs) <= 5 else None,
+                color=POLICY_COLOURS[i] if len(runs) <= len(POLICY_COLOURS) else None,
                 label=label)
     ax.set_title(metric)
     ax.set_xlabel(x.replace('_', ' '))
