@@ -50,20 +50,22 @@ PRESETS = {
                            'iterations_per_chunk=250', 'eval_episodes=128', 'learning_rate=0.0001',
                            'keep_checkpoints=1'],
                       meta_dqn=['updates_per_iteration=4']),
-    # One H100, ~150k env-steps/s end to end. A target sync every 500 updates: values
-    # look ahead about one more step per sync, and 2,000 updates between syncs left too
-    # few syncs in minutes of training to learn to turn before a wall (docs/RESULTS.md,
-    # the CPU study of the target period and n-step returns). The meta-policy's
-    # iterations are 10x dearer in env steps, so it does 16 updates per iteration.
+    # One H100, ~150k env-steps/s end to end. 3-step targets, synced every 2,000 updates:
+    # 1-step targets synced every 2,000 left too few syncs in minutes of training to learn
+    # to turn before a wall; 3-step returns learned fastest and most stably of the four
+    # settings of the CPU study (docs/RESULTS.md), on pi1 and again on pi2. The
+    # meta-policy does 4x fewer iterations per env step budget (each is N = 10 steps) and
+    # far fewer updates in all, so it keeps 1-step targets synced every 500 updates, and
+    # does 16 updates per iteration.
     'gpu': dict(elementary=('turtlebot-env1', 'turtlebot-env2'), compound='turtlebot-compound',
                 low_steps=20_000_000, meta_steps=2_400_000, num_envs=2048, meta_envs=2048,
                 episodes=1000, n_steps=10, sweep=(1, 3, 10, 30), eval_every=3_000_000,
                 meta_eval_every=600_000,
                 dqn=['burn_in=50000', 'epsilon_decay_steps=2000000', 'replay_size=1000000',
-                     'batch_size=512', 'updates_per_iteration=4', 'target_update_period=500',
-                     'iterations_per_chunk=250', 'eval_episodes=512',
-                     'learning_rate=0.0001', 'keep_checkpoints=1'],
-                meta_dqn=['updates_per_iteration=16']),
+                     'batch_size=512', 'updates_per_iteration=4', 'n_step=3',
+                     'target_update_period=2000', 'iterations_per_chunk=250',
+                     'eval_episodes=512', 'learning_rate=0.0001', 'keep_checkpoints=1'],
+                meta_dqn=['updates_per_iteration=16', 'n_step=1', 'target_update_period=500']),
 }
 
 
