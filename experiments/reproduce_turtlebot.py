@@ -84,11 +84,15 @@ def main(argv=None):
   p.add_argument('--low-runs', nargs='+', choices=['pi1', 'pi2', 'single'],
                  help='which low-level trainings the low stage runs (default: all); lets the '
                       'stages be split over several device calls')
+  p.add_argument('--elementary', nargs=2, metavar=('ENV1', 'ENV2'),
+                 help="the envs pi1 and pi2 train on (default: the preset's)")
   p.add_argument('--no-sweep', action='store_true', help='skip the N sweep of the table stage')
   p.add_argument('--no-video', action='store_true')
   p.add_argument('--minutes-per-policy', type=float, help='wall-time cap of each training')
   args = p.parse_args(argv)
   cfg = dict(PRESETS[args.preset])
+  if args.elementary:
+    cfg['elementary'] = tuple(args.elementary)
   low_steps = args.low_steps or cfg['low_steps']
   meta_steps = args.meta_steps or cfg['meta_steps']
 

@@ -98,6 +98,12 @@ COURSES = {
     'compound': CourseSpec('compound', (
         Block(0, 'straights', 10), Block(1, 'winding', 10),
         Block(0, 'straights', 10), Block(1, 'winding', 8))),
+    # Training variants of env1 / env2: one layout of 48 cells holds many more local
+    # turn patterns than 18 cells, so that random starts over it teach the behaviour
+    # rather than one layout (docs/RESULTS.md: policies trained on env2 fail on unseen
+    # layouts).
+    'env1-long': CourseSpec('env1-long', (Block(0, 'straights', 48),)),
+    'env2-long': CourseSpec('env2-long', (Block(1, 'winding', 48),)),
     'tiny': CourseSpec('tiny', (Block(0, 'straight', 6),)),
     'tiny-compound': CourseSpec('tiny-compound', (
         Block(0, 'straights', 4), Block(1, 'winding', 4), Block(0, 'straights', 4))),

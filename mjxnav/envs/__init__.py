@@ -69,6 +69,12 @@ register('turtlebot-env1', 'mjxnav.envs.turtlebot:make_turtlebot',
 register('turtlebot-env2', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, elementary course 2: black walls, purple floor, tight and winding',
          course='env2')
+register('turtlebot-env1-long', 'mjxnav.envs.turtlebot:make_turtlebot',
+         'Turtlebot, course 1 at 48 cells: more layouts to train pi1 on (random starts)',
+         course='env1-long')
+register('turtlebot-env2-long', 'mjxnav.envs.turtlebot:make_turtlebot',
+         'Turtlebot, course 2 at 48 cells: more layouts to train pi2 on (random starts)',
+         course='env2-long')
 register('turtlebot-compound', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, compound course through both themes (3 theme switches)',
          course='compound')
