@@ -149,6 +149,25 @@ def test_course_queries_by_hand():
   np.testing.assert_array_equal(np.asarray(comp.region_at(jnp.asarray(comp.centres))), comp.regions)
 
 
+def _turn_patterns(course, k=4):
+  """The distinct sequences of k consecutive turns along a course's path (-1 right,
+  0 straight on, +1 left, from the cross product of successive cell steps)."""
+  d = np.diff(course.cells, axis=0)
+  turns = np.sign(d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0])
+  return {tuple(turns[i:i + k]) for i in range(len(turns) - k + 1)}
+
+
+def test_long_training_course_holds_more_of_the_compound_turn_patterns():
+  # Why env2-long exists: pi2 trained on env2 meets turn sequences on the compound
+  # course that env2 never shows it (docs/RESULTS.md).
+  short, long_ = _turn_patterns(arena.make_course('env2')), _turn_patterns(arena.make_course('env2-long'))
+  compound = _turn_patterns(arena.make_course('compound'))
+  assert len(long_) >= 2 * len(short)
+  assert len(compound & long_) >= 2 * len(compound & short)
+  long_course = arena.make_course('env2-long')
+  assert long_course.n == 48 and set(long_course.regions) == {1}
+
+
 def test_wall_distance_matches_brute_force():
   course = arena.make_course('env2', 1)
   rng = np.random.default_rng(0)
