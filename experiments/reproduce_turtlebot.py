@@ -4,8 +4,9 @@ meta-policy, and the paper's table (plus activation maps, video, N sweep).
     python experiments/reproduce_turtlebot.py --out runs/repro --preset gpu
     python experiments/reproduce_turtlebot.py --out /tmp/repro --preset smoke   # CPU check
 
-Stages (--stages): low (train pi1 on turtlebot-env1, pi2 on turtlebot-env2 and the
-single policy on turtlebot-compound, same budget each), meta (train the meta-policy on
+Stages (--stages): low (train pi1 on the brick course, pi2 on the dark one -- env1 /
+env2, or their 48-cell versions in preset gpu, or --elementary -- and the single
+policy on turtlebot-compound, same budget each), meta (train the meta-policy on
 the compound course over pi1 and pi2), table (eval-table, sweep). Every stage writes
 into --out; `timings.json` records the wall time of each.
 """
@@ -57,7 +58,10 @@ PRESETS = {
     # meta-policy does 4x fewer iterations per env step budget (each is N = 10 steps) and
     # far fewer updates in all, so it keeps 1-step targets synced every 500 updates, and
     # does 16 updates per iteration.
-    'gpu': dict(elementary=('turtlebot-env1', 'turtlebot-env2'), compound='turtlebot-compound',
+    # pi1 and pi2 train on 48-cell versions of their courses: policies trained on one
+    # 18-cell layout failed on layouts they never saw (docs/RESULTS.md).
+    'gpu': dict(elementary=('turtlebot-env1-long', 'turtlebot-env2-long'),
+                compound='turtlebot-compound',
                 low_steps=20_000_000, meta_steps=2_400_000, num_envs=2048, meta_envs=2048,
                 episodes=1000, n_steps=10, sweep=(1, 3, 10, 30), eval_every=3_000_000,
                 meta_eval_every=600_000,
