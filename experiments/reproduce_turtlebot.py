@@ -51,15 +51,14 @@ PRESETS = {
                            'iterations_per_chunk=250', 'eval_episodes=128', 'learning_rate=0.0001',
                            'keep_checkpoints=1'],
                       meta_dqn=['updates_per_iteration=4']),
-    # One H100, ~150k env-steps/s end to end. 3-step targets, synced every 2,000 updates:
-    # 1-step targets synced every 2,000 left too few syncs in minutes of training to learn
-    # to turn before a wall; 3-step returns learned fastest and most stably of the four
-    # settings of the CPU study (docs/RESULTS.md), on pi1 and again on pi2. The
-    # meta-policy does 4x fewer iterations per env step budget (each is N = 10 steps) and
-    # far fewer updates in all, so it keeps 1-step targets synced every 500 updates, and
-    # does 16 updates per iteration.
-    # pi1 and pi2 train on 48-cell versions of their courses: policies trained on one
-    # 18-cell layout failed on layouts they never saw (docs/RESULTS.md).
+    # One H100, ~150k env-steps/s end to end (docs/RESULTS.md has the studies behind
+    # these choices). pi1 and pi2 train on 48-cell versions of their courses: trained on
+    # one 18-cell layout, they failed on layouts they never saw. Low-level policies use
+    # 3-step targets synced every 2,000 updates, the steadiest and fastest of the CPU
+    # study's four settings (1-step targets synced every 2,000 learned too slowly to
+    # turn before a wall). The meta-policy gets ~5k updates in all, too few for
+    # 2,000-update syncs, so it keeps 1-step targets synced every 500, with 16 updates
+    # per iteration because each of its iterations costs N = 10 env steps.
     'gpu': dict(elementary=('turtlebot-env1-long', 'turtlebot-env2-long'),
                 compound='turtlebot-compound',
                 low_steps=20_000_000, meta_steps=2_400_000, num_envs=2048, meta_envs=2048,

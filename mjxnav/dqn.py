@@ -158,7 +158,8 @@ class DQNConfig:
   hidden: int = 512
   dueling: bool = True
   # 'bfloat16': conv/dense math in bf16 (params, optimizer state and Q outputs stay
-  # float32), meant to cut the network's time on a GPU (not yet measured there).
+  # float32). On an H100 it did not speed up pixel training at 2,048 envs (151k vs
+  # 150k env-steps/s, docs/PERFORMANCE.md): the network is not what limits it there.
   compute_dtype: Literal['float32', 'bfloat16'] = 'float32'
   # Runs (mjxnav.runner; `make_train` itself takes its key from `Trainer.init`).
   seed: int = 0

@@ -53,9 +53,12 @@ WHEEL_SEPARATION = 0.160
 FORWARD, LEFT, RIGHT = 0, 1, 2
 ACTION_NAMES = ('forward', 'left', 'right')
 
-# Default time limits: about twice what a clean run needs.
-EPISODE_LENGTHS = {'env1': 400, 'env2': 500, 'env1-long': 400, 'env2-long': 500, 'compound': 1000, 'tiny': 120,
-                   'tiny-compound': 320, 'dynamic': 800, 'tiny-dynamic': 200}
+# Default time limits: about twice what a clean run needs. The long training courses
+# keep their short versions' limits: they are driven from random starts, and a limit
+# truncates (bootstraps) rather than ends the value.
+EPISODE_LENGTHS = {'env1': 400, 'env2': 500, 'env1-long': 400, 'env2-long': 500,
+                   'compound': 1000, 'tiny': 120, 'tiny-compound': 320, 'dynamic': 800,
+                   'tiny-dynamic': 200}
 
 
 @dataclasses.dataclass(frozen=True)
