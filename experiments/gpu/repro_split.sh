@@ -3,6 +3,7 @@
 # machine kept warm between them (runs/ persists), or on a fresh one: call 2 and 3 then
 # unpack the run directories that earlier calls returned, carried in .carry/.
 #   part 1: pi1, pi2, single (MIN minutes each)  -> $OUT/pi1.tgz pi2.tgz single.tgz
+#   (REP_ARGS="--set eval_every=..." passes extra options to every stage)
 #   part 2: the meta-policy, eval-table          -> $OUT/meta.tgz table.tgz
 #   part one: pi1, pi2, meta, table without the single policy; part 1s: single + table
 #   part 3: the benchmark                        -> $OUT/bench_render.json
@@ -17,12 +18,13 @@ for t in .carry/*.tgz; do
 done
 py() { PYTHONUNBUFFERED=1 python3 "$@" 2>&1 | stdbuf -oL tr '\r' '\n' | grep --line-buffered -v '^ *$' \
        | grep --line-buffered -v '%|' | tee -a $log | tail -${TAILN:-25}; }
-rep() { py experiments/reproduce_turtlebot.py --out $R --preset gpu --no-video "$@"; }
+rep() { py experiments/reproduce_turtlebot.py --out $R --preset gpu --no-video $REP_ARGS "$@"; }
 # Only the best checkpoint travels (last = params + target + Adam: ~27 MB, over $OUT's 16 MB a file).
 pack() { for p in "$@"; do tar czf $OUT/$p.tgz -C $R --exclude="$p/tb" --exclude="$p/checkpoints/last" $p; done; cp $R/timings.json $OUT/; }
 case ${1:?part} in
-  1) # pi1, pi2 and the single compound policy, MIN minutes each, each packed when done
-     for p in pi1 pi2 single; do
+  1) # pi1, pi2 and the single compound policy (or those LOW names), MIN minutes each,
+     # each packed when done
+     for p in ${LOW:-pi1 pi2 single}; do
        rep --stages low --low-runs $p --low-steps 60000000 --minutes-per-policy ${MIN:-2.0}
        pack $p
      done ;;
