@@ -11,6 +11,10 @@ On the Turtlebot compound course (as `bench_render.py --scene course:compound`),
   untextured  the same with textures off (flat material colours)
   unlit       textured, with only ambient light (no model lights, no headlight)
   depth       the cast alone (`Renderer.depth`: no surface records, no shading)
+  full_pack_flip  full with the other pack_pixels setting than the backend's default
+
+--baseline MODULE times the same variants of another Renderer (e.g. the previous
+version of the file) in the same run, prefixed base_.
 
 and, from the compiled executable of `full`, counts the kernels (fusions and other
 top-level instructions of the entry computation) and the bytes each writes per frame:
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import importlib
 import json
 import os
 import re
@@ -83,17 +88,29 @@ def main(argv=None):
   p.add_argument('--repeats', type=int, default=5)
   p.add_argument('--json', default=None)
   p.add_argument('--hlo', default=None, help='write the optimised HLO of `full` here')
+  p.add_argument('--baseline', default=None, metavar='MODULE',
+                 help='also time the variants of the Renderer in MODULE (e.g. an earlier '
+                      'version of mjxnav/renderer.py), prefixed base_, in the same run')
   args = p.parse_args(argv)
 
   m, camera, segs = bench_render.make_scene(f'course:{args.course}', 60)
-  base = Renderer.build(m, camera, 64, 48, method='columns', exclude_bodies=('robot',))
-  variants = {
-      'full': (base, 'render'),
-      'nearest': (base.replace(texture_filter='nearest'), 'render'),
-      'untextured': (base.replace(has_textures=False), 'render'),
-      'unlit': (base.replace(lights=(), headlight=None, global_ambient=0.6), 'render'),
-      'depth': (base, 'depth'),
-  }
+  classes = [('', Renderer)]
+  if args.baseline:
+    classes.append(('base_', importlib.import_module(args.baseline).Renderer))
+  variants = {}
+  for prefix, cls in classes:
+    base = cls.build(m, camera, 64, 48, method='columns', exclude_bodies=('robot',))
+    variants.update({
+        f'{prefix}full': (base, 'render'),
+        f'{prefix}nearest': (base.replace(texture_filter='nearest'), 'render'),
+        f'{prefix}untextured': (base.replace(has_textures=False), 'render'),
+        f'{prefix}unlit': (base.replace(lights=(), headlight=None, global_ambient=0.6),
+                           'render'),
+        f'{prefix}depth': (base, 'depth'),
+    })
+  base = variants['full'][0]
+  # The other output assembly than this backend's default (Renderer.build pack_pixels).
+  variants['full_pack_flip'] = (base.replace(pack_pixels=not base.pack_pixels), 'render')
   out = {'device': str(jax.devices()[0]), 'jax': jax.__version__,
          'describe': base.describe(), 'results': []}
   print(base.describe(), flush=True)
@@ -104,19 +121,23 @@ def main(argv=None):
       fn = jax.jit(jax.vmap(getattr(r, fn_name)))
       run, comp = bench_render._time(fn, batch, args.repeats)
       row[name] = {'fps': b / run, 'ms': 1e3 * run, 'compile_s': comp}
-      if name == 'full':
+      if name in ('full', 'base_full'):
         hlo = fn.lower(batch).compile().as_text()
-        row['full']['hlo'] = kernel_summary(hlo, b)
-        if args.hlo:
+        row[name]['hlo'] = kernel_summary(hlo, b)
+        if args.hlo and name == 'full':
           with open(args.hlo, 'w') as f:
             f.write(hlo)
       print(f'envs={b:6d} {name:10s} {b / run:12,.0f} frames/s  {1e3 * run:8.2f} ms'
             f'  (compile {comp:.1f} s)', flush=True)
-    s = row['full']['hlo']
-    print(f'  full: {s["kernels"]} kernels {s["by_kind"]}; writes '
-          f'{s["bytes_written_per_frame"] / 1e3:.1f} kB per frame between kernels', flush=True)
-    for k in s['largest'][:12]:
-      print(f'    {k["bytes_per_frame"] / 1e3:8.1f} kB/frame  {k["kind"]:18s} {k["name"]}')
+    for name in ('full', 'base_full'):
+      if name not in row:
+        continue
+      s = row[name]['hlo']
+      print(f'  {name}: {s["kernels"]} kernels {s["by_kind"]}; writes '
+            f'{s["bytes_written_per_frame"] / 1e3:.1f} kB per frame between kernels',
+            flush=True)
+      for k in s['largest'][:8]:
+        print(f'    {k["bytes_per_frame"] / 1e3:8.1f} kB/frame  {k["kind"]:18s} {k["name"]}')
     out['results'].append(row)
   if args.json:
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)

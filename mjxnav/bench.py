@@ -128,6 +128,11 @@ def bench_render(env, name: str, num_envs: int, repeats: int = 5,
   rate = num_envs / t_r
   rows = [Row('render', name, num_envs, rate, 'frames/s', c_r,
               note=f'{renderer.width}x{renderer.height} rgb', peak_mem_mb=peak_memory_mb())]
+  # Depth alone: what per-pixel mjx.ray computes, so the like-for-like comparison.
+  c_d, t_d, _ = time_fn(jax.jit(jax.vmap(renderer.depth)), (data,), repeats)
+  depth_rate = num_envs / t_d
+  rows.append(Row('render', name, num_envs, depth_rate, 'frames/s', c_d,
+                  note=f'{renderer.width}x{renderer.height} depth only'))
   if with_mjx_ray:
     model = env.mjx_model
     exclude = int(getattr(env, '_base_body', -1))  # the robot's own body
@@ -142,7 +147,10 @@ def bench_render(env, name: str, num_envs: int, repeats: int = 5,
     c_m, t_m, _ = time_fn(ray, (data,), max(2, repeats // 2))
     ray_rate = num_envs / t_m
     rows.append(Row('mjx.ray', name, num_envs, ray_rate, 'frames/s', c_m,
-                    rate / ray_rate, note='ratio: renderer / per-pixel mjx.ray (depth only)'))
+                    rate / ray_rate, note=f'ratio: rgb renderer / per-pixel mjx.ray (depth '
+                    f'only); depth only / mjx.ray: {depth_rate / ray_rate:.1f}'))
+    rows[1] = dataclasses.replace(rows[1], ratio=depth_rate / ray_rate,
+                                  note=rows[1].note + '; ratio: / per-pixel mjx.ray')
   return rows
 
 

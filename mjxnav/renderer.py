@@ -119,9 +119,19 @@ def _argmax3(x):
   return jnp.where((a >= b) & (a >= c), 0, jnp.where(b >= c, 1, 2))
 
 
+def _vec3(x, y, z):
+  """Vectors (..., 3) from components (broadcast against each other), built with
+  selects on a lane index: a stack or concatenate of per-pixel arrays is a separate
+  XLA kernel that stores its operands, a select fuses with its producers and users."""
+  x, y, z = jnp.broadcast_arrays(x, y, z)
+  lane = jax.lax.broadcasted_iota(jnp.int32, x.shape + (3,), x.ndim)
+  return jnp.where(lane == 0, x[..., None], jnp.where(lane == 1, y[..., None], z[..., None]))
+
+
 def _unit3(ax, dtype=jnp.float32):
   """One-hot (..., 3) of axis indices, elementwise."""
-  return jnp.stack([ax == 0, ax == 1, ax == 2], -1).astype(dtype)
+  lane = jax.lax.broadcasted_iota(jnp.int32, jnp.shape(ax) + (3,), jnp.ndim(ax))
+  return (lane == jnp.asarray(ax)[..., None]).astype(dtype)
 
 
 def _min_argmin(t, axis=1):
@@ -152,6 +162,39 @@ def _first_root(b, disc, a=1.0):
   t1 = jnp.where(ok, (-b + sq) / a, jnp.inf)
   t = jnp.where(t0 >= 0, t0, jnp.where(t1 >= 0, t1, jnp.inf))
   return t, t0, t1
+
+
+# Geom types whose local normals (`Renderer._local_normal`) are already unit vectors.
+_UNIT_NORMAL_TYPES = frozenset({_PLANE, _BOX, _MESH})
+
+
+def _unit_normal(n, types):
+  """n (P, 3) normalised, unless every geom type in `types` gives unit normals: a
+  per-pixel divide is what stops XLA fusing the shading into one kernel."""
+  return n if set(types) <= _UNIT_NORMAL_TYPES else _normalize(n)
+
+
+def _pack_rgb(colour):
+  """uint8 (P, 3) from colours float32 (P, 3) in [0, 1], through one uint32 per pixel.
+
+  The last kernel of a frame then has one output element per pixel, not per channel:
+  XLA evaluates the shading once per pixel (its three channels in one thread) instead
+  of once per channel or storing the shading's per-pixel values for a per-channel pass.
+  """
+  c = jnp.round(colour * 255.0).astype(jnp.uint32)
+  packed = c[:, 0] | (c[:, 1] << 8) | (c[:, 2] << 16)
+  return jax.lax.bitcast_convert_type(packed, jnp.uint8)[:, :3]   # little-endian bytes
+
+
+def _lerp_packed(a, b, w):
+  """(a (256 - w) + b w) / 256 per 8-bit channel of packed 0x00RRGGBB uint32 texels,
+  w uint32 in [0, 256]. Red and blue blend in one product, green in another: each
+  channel has 8 bits of headroom above it, so no channel carries into the next."""
+  rb, g = jnp.uint32(0xFF00FF), jnp.uint32(0x00FF00)
+  v = 256 - w
+  out_rb = (((a & rb) * v + (b & rb) * w) >> 8) & rb
+  out_g = (((a & g) * v + (b & g) * w) >> 8) & g
+  return out_rb | out_g
 
 
 def _select(mask, a: dict, b: dict) -> dict:
@@ -207,7 +250,7 @@ def _hit_capsule(o, d, size):
   r, h = size[..., 0], size[..., 1]
   t = _cyl_side(o, d, r, h)
   for sign in (1.0, -1.0):
-    c = jnp.stack([jnp.zeros_like(h), jnp.zeros_like(h), sign * h], -1)
+    c = _vec3(0.0, 0.0, sign * h)
     _, t0, t1 = _sphere_roots(o - c, d, r)
     for ti in (t0, t1):
       z = o[..., 2] + ti * d[..., 2]
@@ -536,6 +579,7 @@ class Renderer:
   background: tuple = flax.struct.field(pytree_node=False, default=(0.0, 0.0, 0.0))
   texture_filter: str = flax.struct.field(pytree_node=False, default='mipmap')
   has_textures: bool = flax.struct.field(pytree_node=False, default=False)
+  pack_pixels: bool = flax.struct.field(pytree_node=False, default=False)
 
   # ------------------------------------------------------------------------ build
   @classmethod
@@ -544,7 +588,8 @@ class Renderer:
             headlight: bool = True, fog: tuple[float, float] | None = None,
             background: tuple[float, float, float] | None = None,
             geom_groups: Sequence[int] = (0, 1, 2), texture_filter: str = 'mipmap',
-            max_layers: int = 4, max_mesh_faces: int = 4096) -> 'Renderer':
+            max_layers: int = 4, max_mesh_faces: int = 4096,
+            pack_pixels: bool | None = None) -> 'Renderer':
     """Analyses `mj_model` once and returns a Renderer for camera `camera`.
 
     Args:
@@ -566,6 +611,10 @@ class Renderer:
         matching each pixel's footprint; anti-aliased).
       max_layers: most candidate walls per image column in the columns method.
       max_mesh_faces: limit on the mesh triangles cast by brute force.
+      pack_pixels: assemble each pixel's RGB in one uint32 before the uint8 frame, so
+        that the last kernel works per pixel, not per channel. Same image either way;
+        default: on for GPUs, where it lets XLA fuse the shading, off for the CPU,
+        where it was slower (docs/PERFORMANCE.md).
 
     Raises:
       ConfigError: bad arguments. UnknownNameError: unknown camera or body names.
@@ -796,7 +845,8 @@ class Renderer:
         col_vis=col_vis, col_classes=classes, hfields=tuple(hfields),
         meshes=tuple(meshes), lights=tuple(lights), headlight=hl,
         global_ambient=global_ambient, fog=fog, background=background,
-        texture_filter=texture_filter, has_textures=bool(tex_used))
+        texture_filter=texture_filter, has_textures=bool(tex_used),
+        pack_pixels=jax.default_backend() != 'cpu' if pack_pixels is None else pack_pixels)
 
   # --------------------------------------------------------------------- cameras
   def _pixel_tans(self):
@@ -824,7 +874,7 @@ class Renderer:
     hdir = (xs[:, None] * x[None, :] + f[None, :]) / norm[:, None]
     k = jnp.asarray(ys[:, None] / norm[None, :])
     scale = 1.0 / jnp.sqrt(1 + k * k)
-    dirs = jnp.concatenate([hdir[None] * scale[..., None], (k * scale)[..., None]], -1)
+    dirs = _vec3(hdir[None, :, 0] * scale, hdir[None, :, 1] * scale, k * scale)
     return hdir, k, dirs, jnp.concatenate([f, jnp.zeros(1)])
 
   def rays(self, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
@@ -994,9 +1044,9 @@ class Renderer:
       ax = jnp.where(side, jnp.where(xface, 0, 1), 2)
       nside = jnp.where(L['xface'][:, None], -jnp.sign(L['hlx'])[:, None] * L['ex'],
                         -jnp.sign(L['hly'])[:, None] * L['ey'])           # (W, 3)
-      ntop = jnp.stack([0 * k, 0 * k, -jnp.sign(k)], -1)
+      ntop = _vec3(0.0, 0.0, -jnp.sign(k))
       n = jnp.where(side[..., None], nside[None], ntop)
-      pl = jnp.stack([xl, yl, zl], -1)
+      pl = _vec3(xl, yl, zl)
       rl = self._material(row[None], pl, size[None], ax)
       rl['n'] = n
       rl['vis'] = jnp.asarray(np.array(self.col_vis, np.int32))[L['j']][None]
@@ -1063,12 +1113,12 @@ class Renderer:
       n = jnp.where(is_(_ELLIPSOID), pl / jnp.maximum(size, 1e-9) ** 2, n)
     if _CAPSULE in types:
       axis = jnp.clip(pl[:, 2], -size[:, 1], size[:, 1])
-      n = jnp.where(is_(_CAPSULE), pl - jnp.stack([0 * axis, 0 * axis, axis], -1), n)
+      n = jnp.where(is_(_CAPSULE), pl - _vec3(0.0, 0.0, axis), n)
     if _CYLINDER in types:
       rho = jnp.sqrt(pl[:, 0] ** 2 + pl[:, 1] ** 2)
       cap = jnp.abs(pl[:, 2]) - size[:, 1] > rho - size[:, 0]
-      ncyl = jnp.where(cap[:, None], jnp.stack([0 * rho, 0 * rho, jnp.sign(pl[:, 2])], -1),
-                       jnp.stack([pl[:, 0], pl[:, 1], 0 * rho], -1))
+      ncyl = jnp.where(cap[:, None], _vec3(0.0, 0.0, jnp.sign(pl[:, 2])),
+                       _vec3(pl[:, 0], pl[:, 1], 0.0))
       n = jnp.where(is_(_CYLINDER), ncyl, n)
     if _HFIELD in types:
       for hi, (hvi, nr, nc, sx, sy, sz, sb) in enumerate(self.hfields):
@@ -1076,14 +1126,13 @@ class Renderer:
           continue
         hz, du, dv = _hf_surface(self.hf_data[hi], nr, nc, sx, sy, pl[:, 0], pl[:, 1])
         dx, dy = 2 * sx / (nc - 1), 2 * sy / (nr - 1)
-        ntop = jnp.stack([-sz * du / dx, -sz * dv / dy, jnp.ones_like(du)], -1)
+        ntop = _vec3(-sz * du / dx, -sz * dv / dy, 1.0)
         # Below the surface: on a side, or the bottom of the base.
         below = pl[:, 2] < sz * hz - 1e-4
-        rel = jnp.stack([jnp.abs(pl[:, 0]) / sx, jnp.abs(pl[:, 1]) / sy,
-                         jnp.where(pl[:, 2] < 0, -pl[:, 2] / max(sb, 1e-9), 0.0)], -1)
+        rel = _vec3(jnp.abs(pl[:, 0]) / sx, jnp.abs(pl[:, 1]) / sy,
+                    jnp.where(pl[:, 2] < 0, -pl[:, 2] / max(sb, 1e-9), 0.0))
         face = _argmax3(rel)
-        nside = _unit3(face) * jnp.stack(
-            [jnp.sign(pl[:, 0]), jnp.sign(pl[:, 1]), -jnp.ones_like(du)], -1)
+        nside = _unit3(face) * _vec3(jnp.sign(pl[:, 0]), jnp.sign(pl[:, 1]), -1.0)
         nh = jnp.where(below[:, None], nside, ntop)
         n = nh if isinstance(vidx, int) else jnp.where((vidx == hvi)[:, None], nh, n)
     if _MESH in types and mesh_n is not None:
@@ -1109,7 +1158,7 @@ class Renderer:
         typ = self.vis_types[i]
         n, ax = self._local_normal(typ, pl, size, i, mesh_n, {typ})
         r = self._material(jnp.broadcast_to(row, (pl.shape[0], row.shape[0])), pl, size, ax)
-        r['n'] = _to_world(mat[None], n)
+        r['n'] = _unit_normal(_to_world(mat[None], n), {typ})
         rec = r if rec is None else _select(vidx == i, r, rec)
       rec['vis'] = vidx
       return rec
@@ -1121,7 +1170,7 @@ class Renderer:
     n, ax = self._local_normal(typ, pl, size, vidx, mesh_n,
                                set(self.vis_types[i] for i in subset))
     rec = self._material(row, pl, size, ax)
-    rec['n'] = _to_world(mat, n)
+    rec['n'] = _unit_normal(_to_world(mat, n), set(self.vis_types[i] for i in subset))
     rec['vis'] = vidx
     return rec
 
@@ -1140,34 +1189,38 @@ class Renderer:
     s = s - jnp.floor(s)
     t = t - jnp.floor(t)
 
-    def fetch(i):
-      v = self.texels[i]
-      return jnp.stack([(v >> 16) & 255, (v >> 8) & 255, v & 255], -1).astype(
-          jnp.float32) * (1.0 / 255.0)
+    def unpack(v):
+      # Channels by a shift per lane (no stack: see `_vec3`).
+      shift = jnp.asarray(np.array([16, 8, 0], np.uint32))
+      return ((v[..., None] >> shift) & 255).astype(jnp.float32) * (1.0 / 255.0)
 
     if self.texture_filter == 'nearest':
       col = jnp.clip((s * w).astype(jnp.int32), 0, w - 1)
       row = jnp.clip((t * h).astype(jnp.int32), 0, h - 1)
-      return fetch(off + row * w + col)
+      return unpack(self.texels[off + row * w + col])
     x = s * w - 0.5
     y = t * h - 0.5
     x0, y0 = jnp.floor(x), jnp.floor(y)
-    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
     c0 = x0.astype(jnp.int32)
     r0 = y0.astype(jnp.int32)
     c0 = jnp.where(c0 < 0, c0 + w, c0)         # x0 >= -1: wrap without a modulo
     r0 = jnp.where(r0 < 0, r0 + h, r0)
     c1 = jnp.where(c0 + 1 >= w, 0, c0 + 1)
     r1 = jnp.where(r0 + 1 >= h, 0, r0 + 1)
-    top = fetch(off + r0 * w + c0) * (1 - fx) + fetch(off + r0 * w + c1) * fx
-    bot = fetch(off + r1 * w + c0) * (1 - fx) + fetch(off + r1 * w + c1) * fx
-    return top * (1 - fy) + bot * fy
+    # Bilinear weights in 1/256ths and the blend on packed texels: one uint32 per pixel
+    # all the way (4 gathers), unpacked to channels once, not per texel.
+    wx = jnp.round((x - x0) * 256).astype(jnp.uint32)
+    wy = jnp.round((y - y0) * 256).astype(jnp.uint32)
+    fetch = lambda r, c: self.texels[off + r * w + c]
+    top = _lerp_packed(fetch(r0, c0), fetch(r0, c1), wx)
+    bot = _lerp_packed(fetch(r1, c0), fetch(r1, c1), wx)
+    return unpack(_lerp_packed(top, bot, wy))
 
   def _shade(self, data, o, dirs, t, rec, fwd):
     """Colour float32 (P, 3) in [0, 1] from surface records (see `_material`)."""
     hit = rec['vis'] >= 0
     tt = jnp.where(hit, t, 0.0)
-    nw = _normalize(rec['n'])
+    nw = rec['n']                                            # unit (records' contract)
     nw = jnp.where((_dot(nw, dirs) > 0)[:, None], -nw, nw)    # face the camera
     base = rec['base']
     if self.has_textures:
@@ -1271,7 +1324,10 @@ class Renderer:
     o, dirs, t, rec, fwd = self._cast_camera(data)
     colour = self._shade(data, o, dirs, t, rec, fwd)
     hw = (self.height, self.width)
-    rgb = jnp.round(colour * 255.0).astype(jnp.uint8).reshape(hw + (3,))
+    if self.pack_pixels:
+      rgb = _pack_rgb(colour).reshape(hw + (3,))
+    else:
+      rgb = jnp.round(colour * 255.0).astype(jnp.uint8).reshape(hw + (3,))
     depth = t.reshape(hw).astype(jnp.float32)
     if segmentation:
       vi = rec['vis']

@@ -537,6 +537,26 @@ def test_brick_texture_tiles_and_alternates():
     brick_texture(4, 4)
 
 
+def test_packed_texel_blend_matches_float_lerp_per_channel():
+  from mjxnav.renderer import _lerp_packed, _pack_rgb
+  rng = np.random.default_rng(3)
+  a, b = rng.integers(0, 256, (2, 500, 3))
+  a[0], b[0] = 255, 255                  # the extremes, where a carry would show
+  a[1], b[1] = 0, 255
+  w = rng.integers(0, 257, 500)
+  w[:2] = 256, 128
+  pack = lambda c: (c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2]
+  out = np.asarray(_lerp_packed(jnp.asarray(pack(a), jnp.uint32),
+                                jnp.asarray(pack(b), jnp.uint32), jnp.asarray(w, jnp.uint32)))
+  got = np.stack([(out >> 16) & 255, (out >> 8) & 255, out & 255], -1)
+  want = (a * (256 - w[:, None]) + b * w[:, None]) / 256
+  assert np.all(np.abs(got - want) < 1)   # truncation: at most one level below
+  np.testing.assert_array_equal(got[0], [255, 255, 255])
+  # Channel order of the packed frame output: red, green, blue bytes.
+  colour = jnp.asarray([[1.0, 0.5, 0.0], [0.0, 0.2, 1.0]])
+  np.testing.assert_array_equal(np.asarray(_pack_rgb(colour)), [[255, 128, 0], [0, 51, 255]])
+
+
 # ------------------------------------------------------------- OpenGL oracles
 @pytest.mark.gl
 @pytest.mark.parametrize('scene', ['random', 'walls'])

@@ -8,6 +8,8 @@
 #   part one: pi1, pi2, meta, table without the single policy; part 1s: single + table
 #   part 3: the benchmark                        -> $OUT/bench_render.json
 #   part diag: renderer variants and kernels, training f32 vs bf16 -> $OUT/diag.tgz
+#   part perf: the renderer against its previous version, the benchmark, training at
+#              2k vs 8k envs -> $OUT/perf.tgz
 source experiments/gpu/session1.sh none
 R=runs/repro
 mkdir -p $R
@@ -69,5 +71,20 @@ case ${1:?part} in
          --set compute_dtype=$dt --json $D/bench_train_$dt.json 2>&1 | tail -4
      done
      gzip $D/render_hlo.txt; tar czf $OUT/diag.tgz -C /tmp diag ;;
+  perf) # the renderer against the previous version (experiments/_baseline_renderer.py, in
+     # the same run), the benchmark's physics/env/render sections, and training at 2,048
+     # envs (B 512) against 8,192 envs (B 2,048), both at replay ratio 1 -> $OUT/perf.tgz
+     D=/tmp/perf; mkdir -p $D
+     timeout ${PROF_S:-150} python3 experiments/render_profile.py --num-envs 2048 16384 \
+       --baseline experiments._baseline_renderer --json $D/render_profile.json \
+       --hlo $D/render_hlo.txt 2>&1 | grep -v "kB/frame" | tail -30
+     timeout ${BENCH_S:-170} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
+       --sections physics env render --json $D/bench_render.json 2>&1 | tail -10
+     for cfg in "2048 512" "8192 2048"; do set -- $cfg
+       timeout ${TRAIN_S:-100} python3 -m mjxnav.cli bench --env turtlebot-env1 --num-envs $1 \
+         --sections train --set batch_size=$2 --set updates_per_iteration=4 \
+         --json $D/bench_train_$1.json 2>&1 | tail -3
+     done
+     gzip $D/render_hlo.txt; tar czf $OUT/perf.tgz -C /tmp perf ;;
 esac
 ls -la $OUT
