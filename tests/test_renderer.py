@@ -311,6 +311,10 @@ def test_vmap_and_jit_batch_equals_single_renders(walls):
     np.testing.assert_allclose(np.asarray(depth_b[i]), np.asarray(depth), rtol=1e-6)
   # The three views differ (the camera rides on the robot).
   assert not np.array_equal(np.asarray(rgb_b[0]), np.asarray(rgb_b[1]))
+  # The GPUs' per-pixel packed output assembly gives the same frames.
+  packed = r.replace(pack_pixels=not r.pack_pixels)
+  np.testing.assert_array_equal(np.asarray(jax.jit(jax.vmap(packed.render))(batch)[0]),
+                                np.asarray(rgb_b))
 
 
 # ---------------------------------------------------------------- visibility
