@@ -11,7 +11,6 @@ On the Turtlebot compound course (as `bench_render.py --scene course:compound`),
   untextured  the same with textures off (flat material colours)
   unlit       textured, with only ambient light (no model lights, no headlight)
   depth       the cast alone (`Renderer.depth`: no surface records, no shading)
-  full_pack_flip  full with the other pack_pixels setting than the backend's default
 
 --baseline MODULE times the same variants of another Renderer (e.g. the previous
 version of the file) in the same run, prefixed base_.
@@ -109,8 +108,6 @@ def main(argv=None):
         f'{prefix}depth': (base, 'depth'),
     })
   base = variants['full'][0]
-  # The other output assembly than this backend's default (Renderer.build pack_pixels).
-  variants['full_pack_flip'] = (base.replace(pack_pixels=not base.pack_pixels), 'render')
   out = {'device': str(jax.devices()[0]), 'jax': jax.__version__,
          'describe': base.describe(), 'results': []}
   print(base.describe(), flush=True)

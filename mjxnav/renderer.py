@@ -174,18 +174,6 @@ def _unit_normal(n, types):
   return n if set(types) <= _UNIT_NORMAL_TYPES else _normalize(n)
 
 
-def _pack_rgb(colour):
-  """uint8 (P, 3) from colours float32 (P, 3) in [0, 1], through one uint32 per pixel.
-
-  The last kernel of a frame then has one output element per pixel, not per channel:
-  XLA evaluates the shading once per pixel (its three channels in one thread) instead
-  of once per channel or storing the shading's per-pixel values for a per-channel pass.
-  """
-  c = jnp.round(colour * 255.0).astype(jnp.uint32)
-  packed = c[:, 0] | (c[:, 1] << 8) | (c[:, 2] << 16)
-  return jax.lax.bitcast_convert_type(packed, jnp.uint8)[:, :3]   # little-endian bytes
-
-
 def _lerp_packed(a, b, w):
   """(a (256 - w) + b w) / 256 per 8-bit channel of packed 0x00RRGGBB uint32 texels,
   w uint32 in [0, 256]. Red and blue blend in one product, green in another: each
@@ -579,7 +567,6 @@ class Renderer:
   background: tuple = flax.struct.field(pytree_node=False, default=(0.0, 0.0, 0.0))
   texture_filter: str = flax.struct.field(pytree_node=False, default='mipmap')
   has_textures: bool = flax.struct.field(pytree_node=False, default=False)
-  pack_pixels: bool = flax.struct.field(pytree_node=False, default=False)
 
   # ------------------------------------------------------------------------ build
   @classmethod
@@ -588,8 +575,7 @@ class Renderer:
             headlight: bool = True, fog: tuple[float, float] | None = None,
             background: tuple[float, float, float] | None = None,
             geom_groups: Sequence[int] = (0, 1, 2), texture_filter: str = 'mipmap',
-            max_layers: int = 4, max_mesh_faces: int = 4096,
-            pack_pixels: bool | None = None) -> 'Renderer':
+            max_layers: int = 4, max_mesh_faces: int = 4096) -> 'Renderer':
     """Analyses `mj_model` once and returns a Renderer for camera `camera`.
 
     Args:
@@ -611,10 +597,6 @@ class Renderer:
         matching each pixel's footprint; anti-aliased).
       max_layers: most candidate walls per image column in the columns method.
       max_mesh_faces: limit on the mesh triangles cast by brute force.
-      pack_pixels: assemble each pixel's RGB in one uint32 before the uint8 frame, so
-        that the last kernel works per pixel, not per channel. Same image either way;
-        default: on for GPUs, where it lets XLA fuse the shading, off for the CPU,
-        where it was slower (docs/PERFORMANCE.md).
 
     Raises:
       ConfigError: bad arguments. UnknownNameError: unknown camera or body names.
@@ -845,8 +827,7 @@ class Renderer:
         col_vis=col_vis, col_classes=classes, hfields=tuple(hfields),
         meshes=tuple(meshes), lights=tuple(lights), headlight=hl,
         global_ambient=global_ambient, fog=fog, background=background,
-        texture_filter=texture_filter, has_textures=bool(tex_used),
-        pack_pixels=jax.default_backend() != 'cpu' if pack_pixels is None else pack_pixels)
+        texture_filter=texture_filter, has_textures=bool(tex_used))
 
   # --------------------------------------------------------------------- cameras
   def _pixel_tans(self):
@@ -1324,10 +1305,7 @@ class Renderer:
     o, dirs, t, rec, fwd = self._cast_camera(data)
     colour = self._shade(data, o, dirs, t, rec, fwd)
     hw = (self.height, self.width)
-    if self.pack_pixels:
-      rgb = _pack_rgb(colour).reshape(hw + (3,))
-    else:
-      rgb = jnp.round(colour * 255.0).astype(jnp.uint8).reshape(hw + (3,))
+    rgb = jnp.round(colour * 255.0).astype(jnp.uint8).reshape(hw + (3,))
     depth = t.reshape(hw).astype(jnp.float32)
     if segmentation:
       vi = rec['vis']

@@ -311,10 +311,6 @@ def test_vmap_and_jit_batch_equals_single_renders(walls):
     np.testing.assert_allclose(np.asarray(depth_b[i]), np.asarray(depth), rtol=1e-6)
   # The three views differ (the camera rides on the robot).
   assert not np.array_equal(np.asarray(rgb_b[0]), np.asarray(rgb_b[1]))
-  # The GPUs' per-pixel packed output assembly gives the same frames.
-  packed = r.replace(pack_pixels=not r.pack_pixels)
-  np.testing.assert_array_equal(np.asarray(jax.jit(jax.vmap(packed.render))(batch)[0]),
-                                np.asarray(rgb_b))
 
 
 # ---------------------------------------------------------------- visibility
@@ -542,7 +538,8 @@ def test_brick_texture_tiles_and_alternates():
 
 
 def test_packed_texel_blend_matches_float_lerp_per_channel():
-  from mjxnav.renderer import _lerp_packed, _pack_rgb
+  """The bilinear blend on packed texels equals a float lerp per channel (to 1 level)."""
+  from mjxnav.renderer import _lerp_packed
   rng = np.random.default_rng(3)
   a, b = rng.integers(0, 256, (2, 500, 3))
   a[0], b[0] = 255, 255                  # the extremes, where a carry would show
@@ -556,9 +553,6 @@ def test_packed_texel_blend_matches_float_lerp_per_channel():
   want = (a * (256 - w[:, None]) + b * w[:, None]) / 256
   assert np.all(np.abs(got - want) < 1)   # truncation: at most one level below
   np.testing.assert_array_equal(got[0], [255, 255, 255])
-  # Channel order of the packed frame output: red, green, blue bytes.
-  colour = jnp.asarray([[1.0, 0.5, 0.0], [0.0, 0.2, 1.0]])
-  np.testing.assert_array_equal(np.asarray(_pack_rgb(colour)), [[255, 128, 0], [0, 51, 255]])
 
 
 # ------------------------------------------------------------- OpenGL oracles
