@@ -20,7 +20,7 @@ for t in .carry/*.tgz; do
 done
 py() { PYTHONUNBUFFERED=1 python3 "$@" 2>&1 | stdbuf -oL tr '\r' '\n' | grep --line-buffered -v '^ *$' \
        | grep --line-buffered -v '%|' | tee -a $log | tail -${TAILN:-25}; }
-rep() { py experiments/reproduce_turtlebot.py --out $R --preset gpu --no-video $REP_ARGS "$@"; }
+rep() { py experiments/reproduce_turtlebot.py --out $R --preset gpu --no-video ${REP_ARGS:-} "$@"; }
 # Only the best checkpoint travels (last = params + target + Adam: ~27 MB, over $OUT's 16 MB a file).
 pack() { for p in "$@"; do tar czf $OUT/$p.tgz -C $R --exclude="$p/tb" --exclude="$p/checkpoints/last" $p; done; cp $R/timings.json $OUT/; }
 case ${1:?part} in
