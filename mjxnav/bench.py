@@ -5,7 +5,8 @@ process and scene, so ratios between sections are meaningful:
 
   physics  vmapped `mjx.step` x n_substeps of the robot in its course (the ceiling)
   env      the env's step with its observation (physics + camera), ratio to physics
-  render   the renderer alone, and vmapped per-pixel `mjx.ray` on the same rays
+  render   the renderer alone (RGB, and depth only: what `mjx.ray` computes), and
+           vmapped per-pixel `mjx.ray` on the same rays
   train    DQN training throughput, env-steps/s and updates/s (act + store + learn)
   meta     the meta-step (N low-level steps with policy inference), env-steps/s
 
