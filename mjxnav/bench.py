@@ -254,7 +254,9 @@ def run(env_names: Sequence[str], num_envs: Sequence[int], sections: Sequence[st
       if 'physics' in sections or 'env' in sections:
         new += bench_physics_and_env(env, name, n)
       if 'render' in sections and getattr(env, 'renderer', None) is not None:
-        new += bench_render(env, name, n, with_mjx_ray=n <= 4096)
+        # Per-pixel mjx.ray holds envs x pixels x geoms distances (3.3 GB at 8,192
+        # envs on the compound course): beyond that it is skipped.
+        new += bench_render(env, name, n, with_mjx_ray=n <= 8192)
       if 'meta' in sections:
         new += bench_meta(name, n, n_steps)
       if 'train' in sections and hasattr(env, 'num_actions'):
