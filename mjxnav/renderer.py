@@ -169,8 +169,8 @@ _UNIT_NORMAL_TYPES = frozenset({_PLANE, _BOX, _MESH})
 
 
 def _unit_normal(n, types):
-  """n (P, 3) normalised, unless every geom type in `types` gives unit normals: a
-  per-pixel divide is what stops XLA fusing the shading into one kernel."""
+  """n (P, 3) normalised, unless every geom type in `types` gives unit normals: XLA
+  does not duplicate a per-pixel divide into its several users, it stores it."""
   return n if set(types) <= _UNIT_NORMAL_TYPES else _normalize(n)
 
 
