@@ -12,13 +12,13 @@ On the Turtlebot compound course (as `bench_render.py --scene course:compound`),
   unlit       textured, with only ambient light (no model lights, no headlight)
   depth       the cast alone (`Renderer.depth`: no surface records, no shading)
 
---baseline MODULE times the same variants of another Renderer (e.g. the previous
-version of the file) in the same run, prefixed base_.
-
 and, from the compiled executable of `full`, counts the kernels (fusions and other
 top-level instructions of the entry computation) and the bytes each writes per frame:
 the intermediates that go through device memory between kernels. Their sum against
 the card's memory bandwidth bounds the frame rate from below (docs/PERFORMANCE.md).
+
+--baseline MODULE times the same variants of another Renderer (e.g. the previous
+version of the file) in the same run, prefixed base_.
 """
 
 from __future__ import annotations

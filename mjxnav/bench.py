@@ -127,13 +127,11 @@ def bench_render(env, name: str, num_envs: int, repeats: int = 5,
   render = jax.jit(jax.vmap(lambda d: renderer.render(d)[0]))
   c_r, t_r, _ = time_fn(render, (data,), repeats)
   rate = num_envs / t_r
-  rows = [Row('render', name, num_envs, rate, 'frames/s', c_r,
-              note=f'{renderer.width}x{renderer.height} rgb', peak_mem_mb=peak_memory_mb())]
   # Depth alone: what per-pixel mjx.ray computes, so the like-for-like comparison.
   c_d, t_d, _ = time_fn(jax.jit(jax.vmap(renderer.depth)), (data,), repeats)
   depth_rate = num_envs / t_d
-  rows.append(Row('render', name, num_envs, depth_rate, 'frames/s', c_d,
-                  note=f'{renderer.width}x{renderer.height} depth only'))
+  size = f'{renderer.width}x{renderer.height}'
+  ray_rate = None
   if with_mjx_ray:
     model = env.mjx_model
     exclude = int(getattr(env, '_base_body', -1))  # the robot's own body
@@ -147,11 +145,15 @@ def bench_render(env, name: str, num_envs: int, repeats: int = 5,
     ray = jax.jit(jax.vmap(one))
     c_m, t_m, _ = time_fn(ray, (data,), max(2, repeats // 2))
     ray_rate = num_envs / t_m
+  per_ray = (lambda r: r / ray_rate) if ray_rate else (lambda r: None)
+  rows = [Row('render', name, num_envs, rate, 'frames/s', c_r, per_ray(rate),
+              note=f'{size} rgb' + ('; ratio: / per-pixel mjx.ray' if ray_rate else ''),
+              peak_mem_mb=peak_memory_mb()),
+          Row('depth', name, num_envs, depth_rate, 'frames/s', c_d, per_ray(depth_rate),
+              note=f'{size} depth only' + ('; ratio: / per-pixel mjx.ray' if ray_rate else ''))]
+  if ray_rate:
     rows.append(Row('mjx.ray', name, num_envs, ray_rate, 'frames/s', c_m,
-                    rate / ray_rate, note=f'ratio: rgb renderer / per-pixel mjx.ray (depth '
-                    f'only); depth only / mjx.ray: {depth_rate / ray_rate:.1f}'))
-    rows[1] = dataclasses.replace(rows[1], ratio=depth_rate / ray_rate,
-                                  note=rows[1].note + '; ratio: / per-pixel mjx.ray')
+                    note='per-pixel mjx.ray along the same rays (depth only)'))
   return rows
 
 
