@@ -90,6 +90,9 @@ def main(argv=None):
   p.add_argument('--elementary', nargs=2, metavar=('ENV1', 'ENV2'),
                  help="the envs pi1 and pi2 train on (default: the preset's)")
   p.add_argument('--no-sweep', action='store_true', help='skip the N sweep of the table stage')
+  p.add_argument('--heldout', type=int, nargs='*', default=[1, 2, 3], metavar='SEED',
+                 help='compound layouts (course_seed) no policy trained on, evaluated after '
+                      'the table (default 1 2 3; none: skip)')
   p.add_argument('--no-video', action='store_true')
   p.add_argument('--minutes-per-policy', type=float, help='wall-time cap of each training')
   args = p.parse_args(argv)
@@ -154,6 +157,12 @@ def main(argv=None):
                           single=single, episodes=cfg['episodes'], video=not args.no_video,
                           env_kwargs=image or None)
     stamp('eval_table', t0)
+  if 'table' in args.stages and args.heldout:
+    t0 = time.perf_counter()
+    evaluation.sweep_layouts(cfg['compound'], low_dirs, meta_dir, os.path.join(out, 'table'),
+                             args.heldout, single=single, episodes=min(cfg['episodes'], 512),
+                             env_kwargs=image or None)
+    stamp('heldout_layouts', t0)
   if 'table' in args.stages and not args.no_sweep:
     t0 = time.perf_counter()
     evaluation.sweep_n(cfg['compound'], low_dirs, meta_dir, os.path.join(out, 'table'),

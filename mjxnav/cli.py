@@ -234,6 +234,9 @@ def cmd_eval_table(args):
   _positive('--table-episodes', args.table_episodes)
   for n in args.sweep_n or ():
     _positive('--sweep-n values', n)
+  if args.course_seeds and len(set(args.course_seeds)) != len(args.course_seeds):
+    from mjxnav.errors import ConfigError
+    raise ConfigError(f'--course-seeds repeat: {args.course_seeds}')
   low = args.low
   if not low and args.meta:
     low = evaluation._meta_spec(args.meta)['low']
@@ -248,7 +251,12 @@ def cmd_eval_table(args):
   if args.sweep_n:
     evaluation.sweep_n(args.env, low, args.meta, args.out, args.sweep_n,
                        episodes=min(args.episodes, 512), seed=args.seed, env_kwargs=env_kwargs)
+  if args.course_seeds:
+    evaluation.sweep_layouts(args.env, low, args.meta, args.out, args.course_seeds,
+                             single=args.single, episodes=min(args.episodes, 512),
+                             seed=args.seed, env_kwargs=env_kwargs, n_steps=args.n_steps)
   written = [os.path.basename(f) for f in rec['files']] + (['sweep_n.png'] if args.sweep_n else [])
+  written += ['sweep_layouts.md', 'sweep_layouts.png'] if args.course_seeds else []
   print(f'wrote {args.out}/: {", ".join(written)}')
 
 
@@ -399,6 +407,9 @@ def build_parser() -> argparse.ArgumentParser:
   s.add_argument('--table-episodes', type=int, default=10, help="episodes in the paper's column")
   s.add_argument('--seed', type=int, default=0)
   s.add_argument('--sweep-n', type=int, nargs='+', metavar='N', help='also sweep the meta-step length')
+  s.add_argument('--course-seeds', type=int, nargs='+', metavar='S',
+                 help='also evaluate every selector on these layouts of the course '
+                      '(course_seed; e.g. layouts no policy trained on)')
   s.add_argument('--no-video', action='store_true')
   s.add_argument('--out', required=True, help='output directory')
   s.set_defaults(fn=cmd_eval_table)

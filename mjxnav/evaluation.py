@@ -270,22 +270,102 @@ def _lidar_video(env, xy, obs, active, info, keep, every, names, path):
   return viz.write_video(str(path), frames, fps=15)
 
 
+def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: str,
+                  course_seeds: Sequence[int], single: str | None = None,
+                  episodes: int = 256, seed: int = 0, env_kwargs: dict | None = None,
+                  n_steps: int | None = None) -> dict[str, Any]:
+  """The table's selectors on other layouts of the course (`course_seed`s), e.g.
+  layouts no policy trained on: does sequencing generalise where a single policy
+  trained on one layout may have learned that layout by heart?
+
+  A layout is the model itself (walls are static geoms), so each one compiles its
+  own sweep. Writes sweep_layouts.{json,md,png}; returns {'rows': [...]}.
+  """
+  course_seeds = [int(s) for s in course_seeds]
+  if not course_seeds:
+    raise ConfigError('give at least one course seed')
+  if len(set(course_seeds)) != len(course_seeds):
+    raise ConfigError(f'course seeds repeat: {course_seeds}')
+  base_kwargs = dict(_eval_env_kwargs(_meta_spec(meta_dir) if meta_dir else {}, env_kwargs))
+  n_steps = int(n_steps or (_meta_spec(meta_dir)['n_steps'] if meta_dir else 10))
+  rows = []
+  for cs in course_seeds:
+    meta, selectors, _ = build(env_name, low, n_steps, meta_dir, single,
+                               {**base_kwargs, 'course_seed': cs})
+    res = hier.make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
+    for name, r in res.items():
+      rows.append({'course_seed': cs, 'policy': name, **r.summary()})
+    print(f'layout {cs}: ' + ', '.join(
+        f'{name} {100 * r.success.mean():.1f}% / {r.returns.mean():.1f}' for name, r in res.items()))
+  out = Path(out_dir)
+  out.mkdir(parents=True, exist_ok=True)
+  (out / 'sweep_layouts.json').write_text(json.dumps(rows, indent=1))
+  (out / 'sweep_layouts.md').write_text(format_layout_table(rows, env_name, episodes) + '\n')
+  _plot_layouts(rows, env_name, episodes, out / 'sweep_layouts.png')
+  return {'rows': rows}
+
+
+def format_layout_table(rows: Sequence[dict], env_name: str = '', episodes: int | None = None) -> str:
+  """Selectors x layouts: success % and mean reward per layout, and their mean."""
+  seeds = sorted({r['course_seed'] for r in rows})
+  names = list(dict.fromkeys(r['policy'] for r in rows))
+  at = {(r['policy'], r['course_seed']): r for r in rows}
+  head = f'{env_name} layouts (course_seed), {episodes} episodes each from the start\n\n' if env_name else ''
+  lines = ['| policy | ' + ' | '.join(f'layout {s}: reward / success' for s in seeds) +
+           ' | mean reward | mean success |', '|---|' + '---|' * (len(seeds) + 2)]
+  for n in names:
+    cells = [at[(n, s)] for s in seeds]
+    lines.append(f'| {n} | ' + ' | '.join(
+        f'{c["return_mean"]:.1f} ± {c["return_ci95"]:.1f} / {100 * c["success_rate"]:.1f}%'
+        for c in cells) + f' | {np.mean([c["return_mean"] for c in cells]):.1f} | '
+        f'{100 * np.mean([c["success_rate"] for c in cells]):.1f}% |')
+  return head + '\n'.join(lines)
+
+
+def _plot_layouts(rows, env_name, episodes, path):
+  from mjxnav import viz
+  plt = viz._plt()
+  seeds = sorted({r['course_seed'] for r in rows})
+  names = list(dict.fromkeys(r['policy'] for r in rows))
+  at = {(r['policy'], r['course_seed']): r for r in rows}
+  fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+  width = 0.8 / len(names)
+  for j, n in enumerate(names):
+    x = np.arange(len(seeds)) + (j - (len(names) - 1) / 2) * width
+    rs = [at[(n, s)] for s in seeds]
+    axes[0].bar(x, [100 * r['success_rate'] for r in rs], width, label=n,
+                yerr=[[100 * (r['success_rate'] - r['success_ci95_lo']) for r in rs],
+                      [100 * (r['success_ci95_hi'] - r['success_rate']) for r in rs]])
+    axes[1].bar(x, [r['return_mean'] for r in rs], width, label=n,
+                yerr=[r['return_ci95'] for r in rs])
+  for ax, label in zip(axes, ('success (%)', 'average cumulative reward')):
+    ax.set_xticks(np.arange(len(seeds)), [f'layout {s}' for s in seeds])
+    ax.set_ylabel(label)
+  axes[0].legend(fontsize=7)
+  fig.suptitle(f'{env_name}: selectors on other layouts ({episodes} episodes each, 95% CI)')
+  return viz.save_figure(fig, str(path))
+
+
 def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: str,
             n_values: Sequence[int], episodes: int = 256, seed: int = 0,
             env_kwargs: dict | None = None) -> dict[str, Any]:
   """Success and reward of the learned and hand-crafted meta-policies against N.
 
   The learned meta-policy was trained at one N; at other N it is the same network
-  deciding more or less often (the paper never studies N).
+  deciding more or less often (the paper never studies N). Every N and both
+  selectors run in one compiled sweep (`hier.make_n_sweep`).
   """
-  env_kwargs = _eval_env_kwargs(_meta_spec(meta_dir) if meta_dir else {}, env_kwargs)
-  rows = []
-  for n in n_values:
-    meta, selectors, _ = build(env_name, low, int(n), meta_dir, None, env_kwargs)
-    keep = {k: v for k, v in selectors.items() if k in (LEARNED, HANDCRAFTED)}
-    res = hier.make_evaluator(meta, keep, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
-    for name, r in res.items():
-      rows.append({'n_steps': int(n), 'policy': name, **r.summary()})
+  spec = _meta_spec(meta_dir) if meta_dir else {}
+  env_kwargs = _eval_env_kwargs(spec, env_kwargs)
+  meta, selectors, _ = build(env_name, low, int(spec.get('n_steps', max(n_values))), meta_dir,
+                             None, env_kwargs)
+  keep = {k: v for k, v in selectors.items() if k in (LEARNED, HANDCRAFTED)}
+  t0 = time.perf_counter()
+  res = hier.make_n_sweep(meta, keep, n_values, episodes)(jax.random.PRNGKey(seed))
+  print(f'N sweep ({len(n_values)} values x {len(keep)} selectors x {episodes} episodes, '
+        f'one compilation): {time.perf_counter() - t0:.1f} s')
+  rows = [{'n_steps': n, 'policy': name, **r.summary()}
+          for n, by_name in res.items() for name, r in by_name.items()]
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   (out / 'sweep_n.json').write_text(json.dumps(rows, indent=1))

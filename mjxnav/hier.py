@@ -224,23 +224,32 @@ class MetaEnv(brax_base.Env):
                   for i, (ns, os_) in enumerate(zip(new_states, pstates)))
     return action, new
 
+  def low_step(self, index, inner: State, pstates, done, key):
+    """One low-level step of policy `index` (traced int); nothing moves once `done`.
+
+    Returns (inner, pstates, done, reward, alive): the reward is 0 after done, and
+    `alive` (float32) says whether this step counted. `MetaEnv.step` scans it N times;
+    `make_n_sweep` calls it once per low-level step.
+    """
+    a, new_pstates = self._act(index, pstates, inner.obs, key)
+    stepped = self.env.step(inner, a)
+    if self.lazy_obs:  # the step's observation is dead code: XLA drops the render
+      stepped = stepped.replace(obs=inner.obs)
+    alive = 1.0 - done
+    keep = lambda new, old: jnp.where(done > 0, old, new)  # nothing moves after done
+    inner2 = jax.tree.map(keep, stepped, inner)
+    pstates2 = jax.tree.map(keep, new_pstates, pstates)
+    return inner2, pstates2, jnp.maximum(done, stepped.done), alive * stepped.reward, alive
+
   def step(self, state: State, action: jax.Array) -> State:
     index = jnp.clip(jnp.asarray(action, jnp.int32), 0, self.num_actions - 1)
     rng, key = jax.random.split(state.info['rng'])
 
     def body(carry, k):
       inner, pstates, done, ret, duration = carry
-      a, new_pstates = self._act(index, pstates, inner.obs, k)
-      stepped = self.env.step(inner, a)
-      if self.lazy_obs:  # the step's observation is dead code: XLA drops the render
-        stepped = stepped.replace(obs=inner.obs)
-      alive = 1.0 - done
-      keep = lambda new, old: jnp.where(done > 0, old, new)  # nothing moves after done
-      inner2 = jax.tree.map(keep, stepped, inner)
-      pstates2 = jax.tree.map(keep, new_pstates, pstates)
-      ret = ret + alive * stepped.reward
+      inner2, pstates2, done2, reward, alive = self.low_step(index, inner, pstates, done, k)
+      ret = ret + reward
       duration = duration + alive.astype(jnp.int32)
-      done2 = jnp.maximum(done, stepped.done)
       rec = {'xy': inner2.info['xy'], 'region': inner.info['region'], 'alive': alive}
       if self.trace_obs:
         rec['obs'] = inner.obs  # what the robot saw when it took this step
@@ -337,14 +346,6 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
   """
   if num_episodes < 1:
     raise ConfigError(f'num_episodes must be >= 1, got {num_episodes}')
-  from jax.sharding import NamedSharding, PartitionSpec as P
-  from mjxnav import distributed
-  mesh = mesh if mesh is not None else distributed.make_mesh()
-  n_dev = distributed.shard_count(mesh)
-  padded = -(-num_episodes // n_dev) * n_dev
-  # Each device keeps the traces of its first `kt` episodes: the first `keep_traces`
-  # of all are then the first `keep_traces` of the concatenation.
-  kt = min(keep_traces, padded // n_dev)
   steps = int(max_meta_steps or meta_env.episode_length)
   names = tuple(selectors)
   branches = [lambda o, i, k, f=selectors[n]: jnp.asarray(f(o, i, k), jnp.int32) for n in names]
@@ -380,36 +381,134 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
     _, _, ret, length, coll, succ = carry
     return ret, succ, length, coll, xy.reshape(-1, 2), active.reshape(-1), region.reshape(-1)
 
-  def shard(keys):
-    # Every selector plays the same episodes (the same keys): paired comparisons.
-    n_sel, n_ep = len(names), keys.shape[0]
-    which = jnp.repeat(jnp.arange(n_sel, dtype=jnp.int32), n_ep)
-    res = jax.vmap(episode)(which, jnp.tile(keys, (n_sel, 1)))
-    res = jax.tree.map(lambda x: x.reshape((n_sel, n_ep) + x.shape[1:]), res)
+  combos = [(j,) for j in range(len(names))]
+  run = _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh)
+
+  def evaluate(key) -> dict[str, EvalResult]:
+    raw = run(key)
+    return {n: EvalResult(n, *raw[j]) for j, n in enumerate(names)}
+
+  evaluate.jitted = run.jitted
+  return evaluate
+
+
+def make_n_sweep(meta_env: MetaEnv, selectors: Mapping[str, Selector], n_values: Sequence[int],
+                 num_episodes: int, keep_traces: int = 1, mesh=None):
+  """Every selector at every meta-step length N of `n_values`, in one compiled function.
+
+  Episodes run low-level step by step (`MetaEnv.low_step`): a selector picks again
+  whenever its policy has run N steps. N is a value per episode, not a scan length, so
+  one compilation serves every N (`meta_env.n_steps` is not used), and an episode costs
+  the same at every N. An episode at N lasts at most N * ceil(L / N) low-level steps,
+  L the env's `episode_length`, as `make_evaluator` on `MetaEnv(env, ..., N)` does;
+  all run for the longest of these, masked. Episode i starts from key i for every N
+  and selector, split as `make_evaluator` splits it (paired comparisons; with
+  deterministic policies and selectors the results equal `make_evaluator`'s).
+
+  Returns `evaluate(key) -> {N: {name: EvalResult}}` (traces per low-level step).
+  """
+  n_values = [int(n) for n in n_values]
+  if not n_values or min(n_values) < 1:
+    raise ConfigError(f'meta-step lengths N must be >= 1, got {n_values}')
+  if len(set(n_values)) != len(n_values):
+    raise ConfigError(f'meta-step lengths N repeat: {n_values}')
+  if num_episodes < 1:
+    raise ConfigError(f'num_episodes must be >= 1, got {num_episodes}')
+  low_len = int(getattr(meta_env.env, 'episode_length', 1000))
+  limits = [n * math.ceil(low_len / n) for n in n_values]
+  steps = max(limits)
+  names = tuple(selectors)
+  branches = [lambda o, i, k, f=selectors[n]: jnp.asarray(f(o, i, k), jnp.int32) for n in names]
+  env = meta_env.env
+
+  def episode(which, n, limit, key):
+    k_reset, k_run = jax.random.split(key)
+    state = meta_env.reset(k_reset)
+
+    def body(carry, tk):
+      t, k = tk
+      inner, pstates, active, left, done, ret, length, coll, succ = carry
+      k_sel, k_step = jax.random.split(k)
+      done = jnp.maximum(done, (t >= limit).astype(jnp.float32))  # the time limit
+      # Lazy meta-envs leave obs stale between meta-steps; a pick needs a fresh one.
+      obs = env.observation(inner) if meta_env.lazy_obs else inner.obs
+      pick = left <= 0
+      chosen = jax.lax.switch(which, branches, obs, inner.info, k_sel)
+      active = jnp.clip(jnp.where(pick, chosen, active), 0, meta_env.num_actions - 1)
+      left = jnp.where(pick, n, left) - 1
+      inner2, pstates2, done2, reward, alive = meta_env.low_step(active, inner, pstates, done, k_step)
+      ret = ret + reward
+      length = length + alive
+      coll = jnp.maximum(coll, alive * inner2.info['collision'])
+      succ = jnp.maximum(succ, alive * inner2.info['success'])
+      rec = (inner2.info['xy'], jnp.where(alive > 0, active, -1), inner.info['region'])
+      return (inner2, pstates2, active, left, done2, ret, length, coll, succ), rec
+
+    zero = jnp.zeros((), jnp.float32)
+    zi = jnp.zeros((), jnp.int32)
+    carry0 = (state.pipeline_state, state.info['pstates'], zi, zi, zero, zero, zero, zero, zero)
+    carry, (xy, active, region) = jax.lax.scan(
+        body, carry0, (jnp.arange(steps), jax.random.split(k_run, steps)))
+    ret, length, coll, succ = carry[5:]
+    return ret, succ, length, coll, xy, active, region
+
+  combos = [(j, n, lim) for n, lim in zip(n_values, limits) for j in range(len(names))]
+  run = _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh)
+
+  def evaluate(key) -> dict[int, dict[str, EvalResult]]:
+    raw = run(key)
     out = {}
-    for j, name in enumerate(names):
-      ret, succ, length, coll, xy, active, region = (x[j] for x in res)
-      out[name] = (ret, succ, length, coll, xy[:kt], active[:kt], region[:kt])
+    for c, (j, n, _) in enumerate(combos):
+      out.setdefault(n, {})[names[j]] = EvalResult(names[j], *raw[c])
     return out
+
+  evaluate.jitted = run.jitted
+  return evaluate
+
+
+def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh):
+  """`run(key)` -> per combo a tuple of numpy arrays (return, success, length,
+  collision: (E,); traces: (keep_traces, T, ...)) of `episode(*combo, key_i)` over
+  episodes i, in one jitted call with the episodes split over the devices of `mesh`
+  (default: every device; `shard_map`). Episode i gets key i of
+  `split(key, num_episodes)` whatever the device count; every combo plays the same keys.
+  """
+  from jax.sharding import NamedSharding, PartitionSpec as P
+  from mjxnav import distributed
+  mesh = mesh if mesh is not None else distributed.make_mesh()
+  n_dev = distributed.shard_count(mesh)
+  padded = -(-num_episodes // n_dev) * n_dev
+  # Each device keeps the traces of its first `kt` episodes: the first `keep_traces`
+  # of all are then the first `keep_traces` of the concatenation.
+  kt = min(keep_traces, padded // n_dev)
+  columns = [jnp.asarray(np.array(col)) for col in zip(*combos)]
+
+  def shard(keys):
+    # One vmap over (combo, episode): a switch per selector inside, not a copy per
+    # selector, so compile time stays that of one episode.
+    n_c, n_ep = len(combos), keys.shape[0]
+    args = [jnp.repeat(col, n_ep) for col in columns]
+    res = jax.vmap(episode)(*args, jnp.tile(keys, (n_c, 1)))
+    res = jax.tree.map(lambda x: x.reshape((n_c, n_ep) + x.shape[1:]), res)
+    return [tuple(x[c] for x in res[:4]) + tuple(x[c, :kt] for x in res[4:]) for c in range(n_c)]
 
   sharded = distributed.shard_map(shard, mesh, in_specs=P(distributed.AXIS),
                                   out_specs=P(distributed.AXIS))
 
   # Results are gathered onto every device (every process can read them).
   @functools.partial(jax.jit, out_shardings=NamedSharding(mesh, P()))
-  def run(key):
+  def jitted(key):
     keys = jax.random.split(key, num_episodes)
     pad = jnp.zeros((padded - num_episodes,) + keys.shape[1:], keys.dtype)
     out = sharded(jnp.concatenate([keys, pad]))
-    return {n: tuple(x[:num_episodes] for x in v[:4]) + tuple(x[:keep_traces] for x in v[4:])
-            for n, v in out.items()}
+    return [tuple(x[:num_episodes] for x in v[:4]) + tuple(x[:keep_traces] for x in v[4:])
+            for v in out]
 
-  def evaluate(key) -> dict[str, EvalResult]:
-    raw = jax.device_get(run(key))
-    return {n: EvalResult(n, *[np.asarray(x) for x in raw[n]]) for n in names}
+  def run(key):
+    return [tuple(np.asarray(x) for x in v) for v in jax.device_get(jitted(key))]
 
-  evaluate.jitted = run
-  return evaluate
+  run.jitted = jitted
+  return run
 
 
 def format_table(results: Mapping[str, EvalResult], first: int | None = 10,

@@ -104,6 +104,48 @@ def test_region_selector_is_perfect_on_the_probe(probe_meta):
   assert np.all(active[12:] == -1)
 
 
+def test_n_sweep_is_one_compilation_and_matches_hand_computed_returns(probe_meta):
+  """Region selector on the probe (boundary at cell 6): it decides at steps 0, N, 2N...
+  from the region there, so N in {1, 2, 3, 6} switches exactly at the boundary (12
+  cells, success), while N = 4, 5, 7 run pi1 into region 1 (cells 0-5, then a crash:
+  6 - 10 = -4)."""
+  env, meta = probe_meta
+  ns = [1, 2, 3, 4, 5, 6, 7]
+  evaluate = hier.make_n_sweep(meta, {'hand-crafted': hier.region_selector([0, 1]),
+                                      'pi2 alone': hier.constant_selector(1)}, ns, num_episodes=3)
+  res = evaluate(jax.random.PRNGKey(0))
+  assert evaluate.jitted._cache_size() == 1
+  for n in ns:
+    r = res[n]['hand-crafted']
+    want = 12.0 if n in (1, 2, 3, 6) else -4.0
+    np.testing.assert_allclose(r.returns, want, err_msg=f'N={n}')
+    np.testing.assert_array_equal(r.success, float(want > 0))
+    np.testing.assert_allclose(r.length, 12 if want > 0 else 7)
+    np.testing.assert_allclose(res[n]['pi2 alone'].returns, -10.0)
+  active = res[4]['hand-crafted'].trace_active[0]
+  np.testing.assert_array_equal(active[:8], [0] * 7 + [-1])  # pi1 for 7 steps, then over
+
+
+def test_n_sweep_equals_the_meta_step_evaluator(probe_meta):
+  """Step by step with N as data gives what `make_evaluator` gives on MetaEnv(N)."""
+  env, meta = probe_meta
+  # Reads the observation (x / length), so it decides from what it sees at pick time.
+  late = lambda obs, info, key: (obs[2] >= 0.4).astype(jnp.int32)
+  selectors = {'late switch': late, 'hand-crafted': hier.region_selector([0, 1])}
+  sweep = hier.make_n_sweep(meta, selectors, [2, 5], num_episodes=2)(jax.random.PRNGKey(3))
+  for n in (2, 5):
+    ref = hier.make_evaluator(hier.MetaEnv(env, meta.policies, n_steps=n), selectors,
+                              num_episodes=2)(jax.random.PRNGKey(3))
+    for name in selectors:
+      a, b = sweep[n][name], ref[name]
+      for field in ('returns', 'success', 'length', 'collision'):
+        np.testing.assert_allclose(getattr(a, field), getattr(b, field), err_msg=f'{name} N={n}')
+      t = b.trace_active.shape[1]  # the sweep runs the longest N's limit (40 > 36 at N=2)
+      np.testing.assert_array_equal(a.trace_active[0, :t], b.trace_active[0])
+  # 'late switch' at N=5 decides at x=0 and x=5 (obs 0.42 >= 0.4: pi2 too early): -10 + 5.
+  np.testing.assert_allclose(sweep[5]['late switch'].returns, 5 - 10)
+
+
 @pytest.fixture(scope='session')
 def turtle_meta():
   env = mjxnav.make('turtlebot-tiny', obs='lidar')
@@ -194,3 +236,33 @@ def test_meta_dqn_learns_to_pick_the_right_policy_per_region(probe_meta):
   res = hier.make_evaluator(meta, {'learned': hier.greedy_selector(trainer.network.apply, ts.params)},
                             num_episodes=8)(jax.random.PRNGKey(1))
   assert np.all(res['learned'].success == 1)
+
+
+def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
+  """`sweep_layouts` builds one env per course seed (here a probe whose region
+  boundary moves with the seed) and tabulates each: pi1 alone runs to the boundary,
+  then crashes (boundary - 10); the region switcher crosses all 12 cells."""
+  from mjxnav import evaluation
+  seen = []
+
+  def build(env_name, low, n_steps, meta_dir, single=None, env_kwargs=None, **kw):
+    seen.append(env_kwargs['course_seed'])
+    env = RegionProbe(boundary=4 + env_kwargs['course_seed'])
+    meta = hier.MetaEnv(env, [hier.ConstantPolicy(0, 'pi1'), hier.ConstantPolicy(1, 'pi2')], n_steps)
+    return meta, {evaluation.HANDCRAFTED: hier.region_selector([0, 1]),
+                  'pi1 alone': hier.constant_selector(0)}, ['pi1', 'pi2']
+
+  monkeypatch.setattr(evaluation, 'build', build)
+  out = evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path), [1, 3],
+                                 episodes=3, env_kwargs={'obs': 'x'}, n_steps=1)
+  assert seen == [1, 3]
+  got = {(r['course_seed'], r['policy']): r for r in out['rows']}
+  for seed in (1, 3):
+    assert got[(seed, evaluation.HANDCRAFTED)]['return_mean'] == 12.0
+    assert got[(seed, evaluation.HANDCRAFTED)]['success_rate'] == 1.0
+    assert got[(seed, 'pi1 alone')]['return_mean'] == (4 + seed) - 10
+  md = (tmp_path / 'sweep_layouts.md').read_text()
+  assert '| pi1 alone | -5.0 ± 0.0 / 0.0% | -3.0 ± 0.0 / 0.0% | -4.0 | 0.0% |' in md
+  assert (tmp_path / 'sweep_layouts.png').stat().st_size > 0
+  with pytest.raises(ConfigError, match='repeat'):
+    evaluation.sweep_layouts('probe', ['pi1'], None, str(tmp_path), [2, 2])

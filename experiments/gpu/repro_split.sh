@@ -77,7 +77,7 @@ case ${1:?part} in
      # against 8,192 envs (B 2,048), both at replay ratio 1 -> $OUT/perf.tgz
      D=/tmp/perf; mkdir -p $D
      base=; [[ -f experiments/_baseline_renderer.py ]] && base="--baseline experiments._baseline_renderer"
-     timeout ${PROF_S:-150} python3 experiments/render_profile.py --num-envs 2048 16384 $base \
+     timeout ${PROF_S:-150} python3 experiments/render_profile.py --num-envs ${PROF_ENVS:-2048 16384} $base \
        --json $D/render_profile.json --hlo $D/render_hlo.txt 2>&1 | grep -v "kB/frame" | tail -30
      timeout ${BENCH_S:-170} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
        --sections physics env render --json $D/bench_render.json 2>&1 | tail -10
