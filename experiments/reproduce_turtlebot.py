@@ -7,8 +7,9 @@ meta-policy, and the paper's table (plus activation maps, video, N sweep).
 Stages (--stages): low (train pi1 on the brick course, pi2 on the dark one -- env1 /
 env2, or their 48-cell versions in preset gpu, or --elementary -- and the single
 policy on turtlebot-compound, same budget each), meta (train the meta-policy on
-the compound course over pi1 and pi2), table (eval-table, sweep). Every stage writes
-into --out; `timings.json` records the wall time of each.
+the compound course over pi1 and pi2), table (eval-table on the training layout, then
+every selector on compound layouts no policy trained on, --heldout, and the N sweep).
+Every stage writes into --out; `timings.json` records the wall time of each.
 """
 
 from __future__ import annotations

@@ -328,7 +328,7 @@ def _plot_layouts(rows, env_name, episodes, path):
   seeds = sorted({r['course_seed'] for r in rows})
   names = list(dict.fromkeys(r['policy'] for r in rows))
   at = {(r['policy'], r['course_seed']): r for r in rows}
-  fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+  fig, axes = plt.subplots(1, 2, figsize=(max(11, 1.6 * len(seeds) + 4), 4))
   width = 0.8 / len(names)
   for j, n in enumerate(names):
     x = np.arange(len(seeds)) + (j - (len(names) - 1) / 2) * width
@@ -339,7 +339,8 @@ def _plot_layouts(rows, env_name, episodes, path):
     axes[1].bar(x, [r['return_mean'] for r in rs], width, label=n,
                 yerr=[r['return_ci95'] for r in rs])
   for ax, label in zip(axes, ('success (%)', 'average cumulative reward')):
-    ax.set_xticks(np.arange(len(seeds)), [f'layout {s}' for s in seeds])
+    ax.set_xticks(np.arange(len(seeds)), [str(s) for s in seeds])
+    ax.set_xlabel('layout (course_seed)')
     ax.set_ylabel(label)
   axes[0].legend(fontsize=7)
   fig.suptitle(f'{env_name}: selectors on other layouts ({episodes} episodes each, 95% CI)')

@@ -348,6 +348,16 @@ def _worker_devices(out: Path):
       np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f'{name}.{f}')
   assert sweeps[0]['random'].returns.shape == (10,)
   assert len(set(sweeps[0]['random'].returns.tolist())) > 1
+  # ... and so do the N sweeps.
+  nsweeps = [hier.make_n_sweep(meta, selectors, [2, 4], num_episodes=10, keep_traces=3,
+                               mesh=distributed.make_mesh(n))(jax.random.PRNGKey(4))
+             for n in (1, 4)]
+  for n_steps in (2, 4):
+    for name in selectors:
+      a, b = nsweeps[0][n_steps][name], nsweeps[1][n_steps][name]
+      for f in ('returns', 'success', 'length', 'trace_active'):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f'N={n_steps} {name}.{f}')
+  assert len(set(nsweeps[0][4]['random'].returns.tolist())) > 1
   return {'q': {str(n): r['q'].tolist() for n, r in runs.items()}}
 
 

@@ -30,7 +30,8 @@ case ${1:?part} in
        rep --stages low --low-runs $p --low-steps 60000000 --minutes-per-policy ${MIN:-2.0}
        pack $p
      done ;;
-  2) # the meta-policy (META_MIN minutes) and the 1000-episode table (SWEEP= adds the N sweep)
+  2) # the meta-policy (META_MIN minutes), the 1000-episode table and the held-out layouts
+     # 1-3 (REP_ARGS="--heldout" skips them; SWEEP= adds the N sweep)
      rep --stages meta --minutes-per-policy ${META_MIN:-2.6}
      pack meta
      TAILN=40 rep --stages table ${SWEEP---no-sweep}

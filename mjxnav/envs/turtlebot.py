@@ -98,6 +98,8 @@ class TurtlebotConfig:
     for name in ('width', 'height', 'frame_stack', 'lidar_rays', 'n_substeps'):
       if getattr(self, name) < 1:
         raise ConfigError(f'{name} must be >= 1, got {getattr(self, name)}')
+    if self.course_seed < 0:
+      raise ConfigError(f'course_seed must be >= 0, got {self.course_seed}')
     if not 0.0 <= self.random_start_fraction <= 1.0:
       raise ConfigError('random_start_fraction must be in [0, 1]')
     if self.episode_length < 0:
