@@ -370,6 +370,11 @@ def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: st
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   (out / 'sweep_n.json').write_text(json.dumps(rows, indent=1))
+  _plot_sweep_n(rows, env_name, episodes, out / 'sweep_n.png')
+  return {'rows': rows}
+
+
+def _plot_sweep_n(rows, env_name, episodes, path):
   from mjxnav import viz
   plt = viz._plt()
   fig, axes = plt.subplots(1, 2, figsize=(10, 4))
@@ -388,7 +393,9 @@ def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: st
   for ax in axes:
     ax.set_xlabel('meta-step length N (low-level steps)')
     ax.set_xscale('log')
+    ns_all = sorted({r['n_steps'] for r in rows})
+    ax.set_xticks(ns_all, [str(n) for n in ns_all])
+    ax.minorticks_off()
     ax.legend(fontsize=8)
   fig.suptitle(f'{env_name}: meta-step length sweep ({episodes} episodes per point)')
-  viz.save_figure(fig, str(out / 'sweep_n.png'))
-  return {'rows': rows}
+  return viz.save_figure(fig, str(path))
