@@ -20,7 +20,8 @@ Meta-policies ("selectors") map (obs, info, key) to a policy index:
   - `threshold_selector(key, threshold, below, above)`: a hand-crafted switch on a
     privileged scalar of `info` (e.g. the distance to a threatening moving obstacle);
   - `constant_selector(i)`: one low-level policy alone.
-`evaluate` runs several selectors over many episodes in one jitted sweep.
+`make_evaluator` runs several selectors over many episodes in one jitted sweep;
+`make_n_sweep` does the same for several meta-step lengths N at once (N as data).
 """
 
 from __future__ import annotations
