@@ -60,7 +60,7 @@ def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
   t0 = time.perf_counter()
   # A smaller network than the paper's (same layout: 3 conv + 2 dense, dueling) keeps
   # the CPU demo within minutes; the GPU runs use the paper-sized one.
-  res = runner.train(meta, out_dir=meta_dir, resume=True, time_limit_s=60 if not quick else 30,
+  res = runner.train(meta, out_dir=meta_dir, resume=True, time_limit_s=45 if not quick else 30,
                      overrides=[f'total_steps={steps}', 'num_envs=32', 'burn_in=512',
                                 'replay_size=8192', 'batch_size=32',
                                 'updates_per_iteration=1', 'iterations_per_chunk=32',
