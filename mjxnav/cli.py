@@ -235,11 +235,7 @@ def cmd_eval_table(args):
   for n in args.sweep_n or ():
     _positive('--sweep-n values', n)
   if args.course_seeds:  # checked before the table runs, not after
-    from mjxnav.errors import ConfigError
-    if len(set(args.course_seeds)) != len(args.course_seeds):
-      raise ConfigError(f'--course-seeds repeat: {args.course_seeds}')
-    if min(args.course_seeds) < 0:
-      raise ConfigError(f'--course-seeds must be >= 0, got {args.course_seeds}')
+    evaluation.check_course_seeds(args.course_seeds, '--course-seeds')
   low = args.low
   if not low and args.meta:
     low = evaluation._meta_spec(args.meta)['low']

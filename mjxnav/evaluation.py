@@ -281,13 +281,10 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   A layout is the model itself (walls are static geoms), so each one compiles its
   own sweep. Writes sweep_layouts.{json,md,png}; returns {'rows': [...]}.
   """
-  course_seeds = [int(s) for s in course_seeds]
-  if not course_seeds:
-    raise ConfigError('give at least one course seed')
-  if len(set(course_seeds)) != len(course_seeds):
-    raise ConfigError(f'course seeds repeat: {course_seeds}')
-  base_kwargs = dict(_eval_env_kwargs(_meta_spec(meta_dir) if meta_dir else {}, env_kwargs))
-  n_steps = int(n_steps or (_meta_spec(meta_dir)['n_steps'] if meta_dir else 10))
+  course_seeds = check_course_seeds(course_seeds)
+  spec = _meta_spec(meta_dir) if meta_dir else {}
+  base_kwargs = dict(_eval_env_kwargs(spec, env_kwargs))
+  n_steps = int(n_steps or spec.get('n_steps', 10))
   rows = []
   for cs in course_seeds:
     meta, selectors, _ = build(env_name, low, n_steps, meta_dir, single,
@@ -303,6 +300,18 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   (out / 'sweep_layouts.md').write_text(format_layout_table(rows, env_name, episodes) + '\n')
   _plot_layouts(rows, env_name, episodes, out / 'sweep_layouts.png')
   return {'rows': rows}
+
+
+def check_course_seeds(seeds: Sequence[int], what: str = 'course seeds') -> list[int]:
+  """The layouts of a layout sweep: at least one, none twice, none negative."""
+  seeds = [int(s) for s in seeds]
+  if not seeds:
+    raise ConfigError(f'give at least one of the {what}')
+  if len(set(seeds)) != len(seeds):
+    raise ConfigError(f'{what} repeat: {seeds}')
+  if min(seeds) < 0:
+    raise ConfigError(f'{what} must be >= 0, got {seeds}')
+  return seeds
 
 
 def format_layout_table(rows: Sequence[dict], env_name: str = '', episodes: int | None = None) -> str:
