@@ -10,6 +10,7 @@ On the Turtlebot compound course (as `bench_render.py --scene course:compound`),
   nearest     the same with nearest-texel sampling (one texel fetch, not 4 x mip level)
   untextured  the same with textures off (flat material colours)
   unlit       textured, with only ambient light (no model lights, no headlight)
+  split       full, shading walls and floor each on its own (`Renderer.shade_split`)
   depth       the cast alone (`Renderer.depth`: no surface records, no shading)
 
 and, from the compiled executable of `full`, counts the kernels (fusions and other
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import importlib
 import json
 import os
@@ -107,6 +109,8 @@ def main(argv=None):
                            'render'),
         f'{prefix}depth': (base, 'depth'),
     })
+    if 'shade_split' in {f.name for f in dataclasses.fields(cls)}:
+      variants[f'{prefix}split'] = (base.replace(shade_split=True), 'render')
   base = variants['full'][0]
   out = {'device': str(jax.devices()[0]), 'jax': jax.__version__,
          'describe': base.describe(), 'results': []}

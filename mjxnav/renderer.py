@@ -538,8 +538,9 @@ class Renderer:
   geom_f: jax.Array        # float32 (G, 16): rgba, emission, size, texrepeat, ...
   geom_i: jax.Array        # int32 (G, 4): type, texture, texture mode, spare
   vis_geom: jax.Array      # int32 (G,): model geom id of each visible geom
-  texels: jax.Array        # uint32 (N,): RGB packed 0x00RRGGBB, all mip levels of all
-                           #   used 2D textures (one gather per texel)
+  texels: jax.Array        # uint32 (N, 4): RGB packed 0x00RRGGBB, all mip levels of all
+                           #   used 2D textures; per texel itself and its right, lower
+                           #   and lower-right neighbours (one gather per sample)
   tex_info: jax.Array      # int32 (T, L, 3): offset, width, height of each level
   tex_nlev: jax.Array      # int32 (T,): number of mip levels of each texture
   hf_data: tuple           # float32 (nrow, ncol) per height field (normalised heights)
@@ -567,6 +568,9 @@ class Renderer:
   background: tuple = flax.struct.field(pytree_node=False, default=(0.0, 0.0, 0.0))
   texture_filter: str = flax.struct.field(pytree_node=False, default='mipmap')
   has_textures: bool = flax.struct.field(pytree_node=False, default=False)
+  # Columns method: shade walls and the other geoms each on their own and select the
+  # colour, rather than select the surface records and shade once.
+  shade_split: bool = flax.struct.field(pytree_node=False, default=False)
 
   # ------------------------------------------------------------------------ build
   @classmethod
@@ -753,7 +757,12 @@ class Renderer:
       rows = []
       for lv in levs:
         rows.append((offset, lv.shape[1], lv.shape[0]))
-        levels_all.append(lv.reshape(-1, 3))
+        # Each texel with its right, lower and lower-right neighbours (wrapped, as
+        # GL_REPEAT): a bilinear sample is one gather of 4 packed texels, with one index
+        # per pixel, instead of 4 gathers whose 4 indices go through device memory.
+        quad = [lv, np.roll(lv, -1, axis=1), np.roll(lv, -1, axis=0),
+                np.roll(np.roll(lv, -1, axis=0), -1, axis=1)]
+        levels_all.append(np.stack([q.reshape(-1, 3) for q in quad], axis=1))
         offset += lv.shape[0] * lv.shape[1]
       info.append(rows)
       max_lev = max(max_lev, len(levs))
@@ -764,8 +773,8 @@ class Renderer:
       tex_info[k, len(rows):] = rows[-1]
       tex_nlev[k] = len(rows)
     rgb8 = np.round(np.concatenate(levels_all) * 255).astype(np.uint32) if levels_all \
-        else np.full((1, 3), 255, np.uint32)
-    texels = (rgb8[:, 0] << 16) | (rgb8[:, 1] << 8) | rgb8[:, 2]
+        else np.full((1, 4, 3), 255, np.uint32)
+    texels = (rgb8[..., 0] << 16) | (rgb8[..., 1] << 8) | rgb8[..., 2]      # (N, 4)
 
     # Height fields and meshes.
     hfields, hf_data = [], []
@@ -1178,7 +1187,7 @@ class Renderer:
     if self.texture_filter == 'nearest':
       col = jnp.clip((s * w).astype(jnp.int32), 0, w - 1)
       row = jnp.clip((t * h).astype(jnp.int32), 0, h - 1)
-      return unpack(self.texels[off + row * w + col])
+      return unpack(self.texels[off + row * w + col, 0])
     x = s * w - 0.5
     y = t * h - 0.5
     x0, y0 = jnp.floor(x), jnp.floor(y)
@@ -1186,15 +1195,13 @@ class Renderer:
     r0 = y0.astype(jnp.int32)
     c0 = jnp.where(c0 < 0, c0 + w, c0)         # x0 >= -1: wrap without a modulo
     r0 = jnp.where(r0 < 0, r0 + h, r0)
-    c1 = jnp.where(c0 + 1 >= w, 0, c0 + 1)
-    r1 = jnp.where(r0 + 1 >= h, 0, r0 + 1)
-    # Bilinear weights in 1/256ths and the blend on packed texels: one uint32 per pixel
-    # all the way (4 gathers), unpacked to channels once, not per texel.
+    # Bilinear weights in 1/256ths and the blend on packed texels: one uint32 per texel
+    # all the way (one gather of the 2x2 block), unpacked to channels once.
     wx = jnp.round((x - x0) * 256).astype(jnp.uint32)
     wy = jnp.round((y - y0) * 256).astype(jnp.uint32)
-    fetch = lambda r, c: self.texels[off + r * w + c]
-    top = _lerp_packed(fetch(r0, c0), fetch(r0, c1), wx)
-    bot = _lerp_packed(fetch(r1, c0), fetch(r1, c1), wx)
+    quad = self.texels[off + r0 * w + c0]                  # (P, 4)
+    top = _lerp_packed(quad[:, 0], quad[:, 1], wx)
+    bot = _lerp_packed(quad[:, 2], quad[:, 3], wx)
     return unpack(_lerp_packed(top, bot, wy))
 
   def _shade(self, data, o, dirs, t, rec, fwd):
@@ -1256,8 +1263,13 @@ class Renderer:
     return jnp.where(hit[:, None], colour, bg[None])
 
   # --------------------------------------------------------------------- render
-  def _cast_camera(self, data, records: bool = True):
-    """(origin, dirs (P, 3), t (P,), surface records or None, forward (3,))."""
+  def _cast_camera(self, data, records: bool = True, split: bool = False):
+    """(origin, dirs (P, 3), t (P,), surface records or None, forward (3,)).
+
+    split (columns method with other geoms): the records are instead a tuple
+    (closer (P,) bool, t and records of the other geoms, t and records of the walls),
+    so that each can be shaded on its own and only colours are selected.
+    """
     o = data.cam_xpos[self.camera_id].astype(jnp.float32)
     cam_mat = data.cam_xmat[self.camera_id].reshape(3, 3).astype(jnp.float32)
     xpos = data.geom_xpos.astype(jnp.float32)
@@ -1277,10 +1289,10 @@ class Renderer:
       if others:
         td, vd, mesh_n = self._dense(o, dirs, xpos, xmat, others)
         closer = td < t
-        t = jnp.where(closer, td, t)
+        tw, t = t, jnp.where(closer, td, t)
         if records:
           rd = self._geom_records(o, dirs, td, vd, table, others, mesh_n)
-          rec = _select(closer, rd, rec)
+          rec = (closer, td, rd, tw, rec) if split else _select(closer, rd, rec)
     else:
       _, dirs = self.rays(data)
       dirs = dirs.reshape(-1, 3)
@@ -1302,8 +1314,15 @@ class Renderer:
         nothing is hit.
       geom_id (only if segmentation): int32 (H, W), model geom id, -1 where none.
     """
-    o, dirs, t, rec, fwd = self._cast_camera(data)
-    colour = self._shade(data, o, dirs, t, rec, fwd)
+    split = self.shade_split and self.method == 'columns'
+    o, dirs, t, rec, fwd = self._cast_camera(data, split=split)
+    if isinstance(rec, tuple):
+      closer, td, rd, tw, rw = rec
+      colour = jnp.where(closer[:, None], self._shade(data, o, dirs, td, rd, fwd),
+                         self._shade(data, o, dirs, tw, rw, fwd))
+      rec = dict(vis=jnp.where(closer, rd['vis'], rw['vis']))
+    else:
+      colour = self._shade(data, o, dirs, t, rec, fwd)
     hw = (self.height, self.width)
     rgb = jnp.round(colour * 255.0).astype(jnp.uint8).reshape(hw + (3,))
     depth = t.reshape(hw).astype(jnp.float32)

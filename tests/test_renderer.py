@@ -233,6 +233,10 @@ def test_columns_equal_dense_on_a_level_camera(walls):
   # generic per-pixel path, up to float rounding at texel and silhouette boundaries.
   diff = np.abs(np.asarray(rgb_c, int) - np.asarray(rgb_d, int)).max(-1)
   assert np.mean(diff <= 2) > 0.99 and np.mean(diff) < 0.5
+  # Shading walls and floor apart and selecting colours is the same frame, bit for bit.
+  split = jax.jit(lambda x: r.replace(shade_split=True).render(x, segmentation=True))(dx)
+  for a, b in zip(split, render(dx)):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_columns_tilted_camera_renders_levelled_rays():
