@@ -24,6 +24,10 @@ target network "updated every 10,000 time steps" and decaying epsilon-greedy. He
   one dense layer giving V (1) and A (num_actions), Q = V + A - mean_a A.
 - Double DQN: a* = argmax_a Q_online(s', a), target r + gamma Q_target(s', a*).
   Huber loss (`huber_delta`), `optax.clip_by_global_norm(max_grad_norm)` then Adam.
+  `reward_scale` multiplies rewards in the TD target only: with the paper's rewards
+  (+5 a step, -200 a crash) most TD errors exceed a Huber delta of 1, so the loss is
+  ~L1; a scale of 0.01 keeps them in its quadratic part. Q-values are then in scaled
+  units (the logged q_mean / q_acting are divided back); greedy actions are unchanged.
 - Termination (`done` and not `truncation`) stops bootstrapping; time limits
   (`info['truncation']`, brax's EpisodeWrapper) bootstrap from the last frame.
 - `n_step` > 1: n-step returns from sampled sequences of n+1 items, stopping at the
@@ -143,6 +147,7 @@ class DQNConfig:
   adam_eps: float = 1e-8
   max_grad_norm: float = 1.0
   huber_delta: float = 1.0
+  reward_scale: float = 1.0          # rewards x this in the TD target (Q in scaled units)
   discount: float = 0.99
   discount_mode: Literal['step', 'smdp'] = 'step'
   target_update_period: int = 2_000  # gradient updates between hard target syncs
@@ -193,7 +198,7 @@ class DQNConfig:
     if self.replay_size is not None:
       integer('replay_size', 1)
       self.check_replay(self.replay_size)
-    for name in ('learning_rate', 'adam_eps', 'max_grad_norm', 'huber_delta'):
+    for name in ('learning_rate', 'adam_eps', 'max_grad_norm', 'huber_delta', 'reward_scale'):
       v = getattr(self, name)
       need(isinstance(v, (int, float)) and math.isfinite(v) and v > 0,
            f'{name} must be a positive number, got {v!r}')
@@ -743,6 +748,7 @@ def make_train(env, config: DQNConfig, mesh=None) -> Trainer:
       key = jax.random.fold_in(key, jax.lax.axis_index(AXIS))
     seq = buffer.sample(buffer_state, key).experience
     batch = make_transitions(seq, n)
+    batch = batch._replace(ret=batch.ret * cfg.reward_scale)
     # The gradient of this device's share of the global loss, then the sum over
     # devices: the gradient of the mean loss over all B samples, the same on every
     # device (so is the clipped Adam step, and the params stay replicated).
@@ -760,6 +766,8 @@ def make_train(env, config: DQNConfig, mesh=None) -> Trainer:
     learner = {'params': params, 'target_params': target_params, 'opt_state': opt_state,
                'updates': updates,
                'last_sync': jnp.where(sync, updates, learner['last_sync'])}
+    aux = {**aux, 'q_mean': aux['q_mean'] / cfg.reward_scale,   # in reward units
+           'td_abs': aux['td_abs'] / cfg.reward_scale}
     return learner, {'loss': loss, 'grad_norm': grad_norm, **aux}
 
   metric_keys = ('loss', 'grad_norm', 'q_mean', 'td_abs', 'valid_frac')
@@ -805,7 +813,8 @@ def make_train(env, config: DQNConfig, mesh=None) -> Trainer:
     stats.update({
         'learning': learning.astype(jnp.float32),
         'epsilon': eps,
-        'q_acting': jax.lax.pmean(jnp.mean(jnp.where(jnp.isfinite(q), q, 0.0).max(-1)), AXIS),
+        'q_acting': jax.lax.pmean(jnp.mean(jnp.where(jnp.isfinite(q), q, 0.0).max(-1)),
+                                  AXIS) / cfg.reward_scale,
     })
     ts = ts.replace(episodes=ts.episodes + stats['episodes'].astype(jnp.int32))
     return ts, {**lm, **stats}

@@ -176,7 +176,7 @@ def test_linear_epsilon_schedule():
     dict(target_update_period=0), dict(updates_per_iteration=0),
     dict(conv_features=(8, 8), conv_kernels=(3, 3, 3)), dict(num_seeds=0),
     dict(episode_length=0), dict(eval_episodes=0), dict(max_grad_norm=-1.0),
-    dict(iterations_per_chunk=0), dict(total_steps=1.5),
+    dict(iterations_per_chunk=0), dict(total_steps=1.5), dict(reward_scale=0.0),
 ])
 def test_bad_config_raises(bad):
   with pytest.raises(ConfigError):
@@ -228,6 +228,8 @@ def _train(env, chunks, **overrides):
      [[0.], [1.]], [[0.125], [1.]]),
     # n-step returns (n=3 spans the whole 2-step episode): the same Q* as 1-step.
     ('probe-discount', {}, dict(discount=0.5, n_step=3), [[0.], [1.]], [[0.5], [1.]]),
+    # reward_scale: Q* in scaled units (2x here).
+    ('probe-discount', {}, dict(discount=0.5, reward_scale=2.0), [[0.], [1.]], [[1.], [2.]]),
 ])
 def test_probe_learns_optimal_q(name, env_kw, cfg_kw, obs, q_star):
   env = mjxnav.make(name, **env_kw)
