@@ -122,15 +122,16 @@ def main(argv=None):
       fn = jax.jit(jax.vmap(getattr(r, fn_name)))
       run, comp = bench_render._time(fn, batch, args.repeats)
       row[name] = {'fps': b / run, 'ms': 1e3 * run, 'compile_s': comp}
-      if name in ('full', 'base_full'):
+      if name in ('full', 'base_full', 'split'):
         hlo = fn.lower(batch).compile().as_text()
         row[name]['hlo'] = kernel_summary(hlo, b)
-        if args.hlo and name == 'full':
-          with open(args.hlo, 'w') as f:
+        if args.hlo and name in ('full', 'split'):
+          root, ext = os.path.splitext(args.hlo)
+          with open(args.hlo if name == 'full' else f'{root}_{name}{ext}', 'w') as f:
             f.write(hlo)
       print(f'envs={b:6d} {name:10s} {b / run:12,.0f} frames/s  {1e3 * run:8.2f} ms'
             f'  (compile {comp:.1f} s)', flush=True)
-    for name in ('full', 'base_full'):
+    for name in ('full', 'split', 'base_full'):
       if name not in row:
         continue
       s = row[name]['hlo']

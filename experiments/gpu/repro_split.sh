@@ -74,19 +74,20 @@ case ${1:?part} in
      gzip $D/render_hlo.txt; tar czf $OUT/diag.tgz -C /tmp diag ;;
   perf) # the renderer's variants (and, if an earlier renderer.py was copied to
      # experiments/_baseline_renderer.py for the call, that version's in the same run),
-     # the benchmark's physics/env/render sections, and training at 2,048 envs (B 512)
-     # against 8,192 envs (B 2,048), both at replay ratio 1 -> $OUT/perf.tgz
+     # the benchmark's physics/env/render sections, and (unless TRAIN=0) training at
+     # 2,048 envs (B 512) against 8,192 envs (B 2,048), both at replay ratio 1
+     # -> $OUT/perf.tgz
      D=/tmp/perf; mkdir -p $D
      base=; [[ -f experiments/_baseline_renderer.py ]] && base="--baseline experiments._baseline_renderer"
      timeout ${PROF_S:-150} python3 experiments/render_profile.py --num-envs ${PROF_ENVS:-2048 16384} $base \
        --json $D/render_profile.json --hlo $D/render_hlo.txt 2>&1 | grep -v "kB/frame" | tail -30
      timeout ${BENCH_S:-170} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
        --sections physics env render --json $D/bench_render.json 2>&1 | tail -10
-     for cfg in "2048 512" "8192 2048"; do set -- $cfg
+     [[ ${TRAIN:-1} == 0 ]] || for cfg in "2048 512" "8192 2048"; do set -- $cfg
        timeout ${TRAIN_S:-100} python3 -m mjxnav.cli bench --env turtlebot-env1 --num-envs $1 \
          --sections train --set batch_size=$2 --set updates_per_iteration=4 \
          --json $D/bench_train_$1.json 2>&1 | tail -3
      done
-     gzip $D/render_hlo.txt; tar czf $OUT/perf.tgz -C /tmp perf ;;
+     gzip $D/render_hlo*.txt; tar czf $OUT/perf.tgz -C /tmp perf ;;
 esac
 ls -la $OUT
