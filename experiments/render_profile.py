@@ -10,7 +10,6 @@ On the Turtlebot compound course (as `bench_render.py --scene course:compound`),
   nearest     the same with nearest-texel sampling (one texel fetch, not 4 x mip level)
   untextured  the same with textures off (flat material colours)
   unlit       textured, with only ambient light (no model lights, no headlight)
-  split       full, shading walls and floor each on its own (`Renderer.shade_split`)
   depth       the cast alone (`Renderer.depth`: no surface records, no shading)
 
 and, from the compiled executable of `full`, counts the kernels (fusions and other
@@ -26,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import dataclasses
 import importlib
 import json
 import os
@@ -109,8 +107,6 @@ def main(argv=None):
                            'render'),
         f'{prefix}depth': (base, 'depth'),
     })
-    if 'shade_split' in {f.name for f in dataclasses.fields(cls)}:
-      variants[f'{prefix}split'] = (base.replace(shade_split=True), 'render')
   base = variants['full'][0]
   out = {'device': str(jax.devices()[0]), 'jax': jax.__version__,
          'describe': base.describe(), 'results': []}
@@ -122,16 +118,15 @@ def main(argv=None):
       fn = jax.jit(jax.vmap(getattr(r, fn_name)))
       run, comp = bench_render._time(fn, batch, args.repeats)
       row[name] = {'fps': b / run, 'ms': 1e3 * run, 'compile_s': comp}
-      if name in ('full', 'base_full', 'split'):
+      if name in ('full', 'base_full'):
         hlo = fn.lower(batch).compile().as_text()
         row[name]['hlo'] = kernel_summary(hlo, b)
-        if args.hlo and name in ('full', 'split'):
-          root, ext = os.path.splitext(args.hlo)
-          with open(args.hlo if name == 'full' else f'{root}_{name}{ext}', 'w') as f:
+        if args.hlo and name == 'full':
+          with open(args.hlo, 'w') as f:
             f.write(hlo)
       print(f'envs={b:6d} {name:10s} {b / run:12,.0f} frames/s  {1e3 * run:8.2f} ms'
             f'  (compile {comp:.1f} s)', flush=True)
-    for name in ('full', 'split', 'base_full'):
+    for name in ('full', 'base_full'):
       if name not in row:
         continue
       s = row[name]['hlo']

@@ -59,7 +59,10 @@ PRESETS = {
     # study's four settings (1-step targets synced every 2,000 learned too slowly to
     # turn before a wall). The meta-policy gets ~5k updates in all, too few for
     # 2,000-update syncs, so it keeps 1-step targets synced every 500, with 16 updates
-    # per iteration because each of its iterations costs N = 10 env steps.
+    # per iteration because each of its iterations costs N = 10 env steps. Rewards are
+    # scaled by 0.01 in the TD targets (TD errors inside the Huber loss's quadratic
+    # part): on the CPU from the LIDAR it took pi2 on env2-long from 2.3% to 75.8%
+    # success in 614k env steps.
     'gpu': dict(elementary=('turtlebot-env1-long', 'turtlebot-env2-long'),
                 compound='turtlebot-compound',
                 low_steps=20_000_000, meta_steps=2_400_000, num_envs=2048, meta_envs=2048,
@@ -68,7 +71,8 @@ PRESETS = {
                 dqn=['burn_in=50000', 'epsilon_decay_steps=2000000', 'replay_size=1000000',
                      'batch_size=512', 'updates_per_iteration=4', 'n_step=3',
                      'target_update_period=2000', 'iterations_per_chunk=250',
-                     'eval_episodes=512', 'learning_rate=0.0001', 'keep_checkpoints=1'],
+                     'eval_episodes=512', 'learning_rate=0.0001', 'keep_checkpoints=1',
+                     'reward_scale=0.01'],
                 meta_dqn=['updates_per_iteration=16', 'n_step=1', 'target_update_period=500']),
 }
 

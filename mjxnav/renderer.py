@@ -568,9 +568,6 @@ class Renderer:
   background: tuple = flax.struct.field(pytree_node=False, default=(0.0, 0.0, 0.0))
   texture_filter: str = flax.struct.field(pytree_node=False, default='mipmap')
   has_textures: bool = flax.struct.field(pytree_node=False, default=False)
-  # Columns method: shade walls and the other geoms each on their own and select the
-  # colour, rather than select the surface records and shade once.
-  shade_split: bool = flax.struct.field(pytree_node=False, default=False)
 
   # ------------------------------------------------------------------------ build
   @classmethod
@@ -1263,13 +1260,8 @@ class Renderer:
     return jnp.where(hit[:, None], colour, bg[None])
 
   # --------------------------------------------------------------------- render
-  def _cast_camera(self, data, records: bool = True, split: bool = False):
-    """(origin, dirs (P, 3), t (P,), surface records or None, forward (3,)).
-
-    split (columns method with other geoms): the records are instead a tuple
-    (closer (P,) bool, t and records of the other geoms, t and records of the walls),
-    so that each can be shaded on its own and only colours are selected.
-    """
+  def _cast_camera(self, data, records: bool = True):
+    """(origin, dirs (P, 3), t (P,), surface records or None, forward (3,))."""
     o = data.cam_xpos[self.camera_id].astype(jnp.float32)
     cam_mat = data.cam_xmat[self.camera_id].reshape(3, 3).astype(jnp.float32)
     xpos = data.geom_xpos.astype(jnp.float32)
@@ -1289,10 +1281,10 @@ class Renderer:
       if others:
         td, vd, mesh_n = self._dense(o, dirs, xpos, xmat, others)
         closer = td < t
-        tw, t = t, jnp.where(closer, td, t)
+        t = jnp.where(closer, td, t)
         if records:
           rd = self._geom_records(o, dirs, td, vd, table, others, mesh_n)
-          rec = (closer, td, rd, tw, rec) if split else _select(closer, rd, rec)
+          rec = _select(closer, rd, rec)
     else:
       _, dirs = self.rays(data)
       dirs = dirs.reshape(-1, 3)
@@ -1314,15 +1306,8 @@ class Renderer:
         nothing is hit.
       geom_id (only if segmentation): int32 (H, W), model geom id, -1 where none.
     """
-    split = self.shade_split and self.method == 'columns'
-    o, dirs, t, rec, fwd = self._cast_camera(data, split=split)
-    if isinstance(rec, tuple):
-      closer, td, rd, tw, rw = rec
-      colour = jnp.where(closer[:, None], self._shade(data, o, dirs, td, rd, fwd),
-                         self._shade(data, o, dirs, tw, rw, fwd))
-      rec = dict(vis=jnp.where(closer, rd['vis'], rw['vis']))
-    else:
-      colour = self._shade(data, o, dirs, t, rec, fwd)
+    o, dirs, t, rec, fwd = self._cast_camera(data)
+    colour = self._shade(data, o, dirs, t, rec, fwd)
     hw = (self.height, self.width)
     rgb = jnp.round(colour * 255.0).astype(jnp.uint8).reshape(hw + (3,))
     depth = t.reshape(hw).astype(jnp.float32)

@@ -233,10 +233,6 @@ def test_columns_equal_dense_on_a_level_camera(walls):
   # generic per-pixel path, up to float rounding at texel and silhouette boundaries.
   diff = np.abs(np.asarray(rgb_c, int) - np.asarray(rgb_d, int)).max(-1)
   assert np.mean(diff <= 2) > 0.99 and np.mean(diff) < 0.5
-  # Shading walls and floor apart and selecting colours is the same frame, bit for bit.
-  split = jax.jit(lambda x: r.replace(shade_split=True).render(x, segmentation=True))(dx)
-  for a, b in zip(split, render(dx)):
-    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_columns_tilted_camera_renders_levelled_rays():
@@ -557,6 +553,35 @@ def test_packed_texel_blend_matches_float_lerp_per_channel():
   want = (a * (256 - w[:, None]) + b * w[:, None]) / 256
   assert np.all(np.abs(got - want) < 1)   # truncation: at most one level below
   np.testing.assert_array_equal(got[0], [255, 255, 255])
+
+
+def test_bilinear_texture_sample_wraps_like_gl_repeat():
+  """A bilinear sample (one gather of a stored 2x2 block) equals a numpy bilinear
+  interpolation with GL_REPEAT wrap, edges and corners included."""
+  rng = np.random.default_rng(5)
+  h, w = 4, 6
+  img = rng.integers(0, 256, (h, w, 3)).astype(np.uint8)
+  spec = mujoco.MjSpec()
+  spec.add_texture(name='t', type=mujoco.mjtTexture.mjTEXTURE_2D, width=w, height=h,
+                   nchannel=3, data=img.reshape(-1).tolist())
+  mat = spec.add_material(name='m')
+  mat.textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = 't'
+  spec.worldbody.add_camera(name='cam', pos=[0, 0, 2])
+  spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[1, 1, 0.1], material='m')
+  m = spec.compile()
+  r = Renderer.build(m, 'cam', 8, 6, method='dense', texture_filter='bilinear')
+  s_, t_ = rng.uniform(-1.5, 2.5, (2, 400))
+  s_[:4], t_[:4] = [0.0, 0.999, 0.0, 0.999], [0.0, 0.0, 0.999, 0.999]   # corners
+  got = np.asarray(r._texture(jnp.asarray(s_, jnp.float32), jnp.asarray(t_, jnp.float32),
+                              jnp.zeros(400, jnp.int32), jnp.zeros(400))) * 255
+  x, y = (s_ % 1) * w - 0.5, (t_ % 1) * h - 0.5
+  x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+  fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+  tx = lambda rr, cc: img[rr % h, cc % w].astype(float)
+  want = ((1 - fy) * ((1 - fx) * tx(y0, x0) + fx * tx(y0, x0 + 1)) +
+          fy * ((1 - fx) * tx(y0 + 1, x0) + fx * tx(y0 + 1, x0 + 1)))
+  # 8-bit weights and truncation in the packed blend: within 2 levels of 255.
+  assert np.abs(got - want).max() < 2.5
 
 
 # ------------------------------------------------------------- OpenGL oracles

@@ -11,7 +11,7 @@
 #   part perf: the renderer against its previous version, the benchmark, training at
 #              2k vs 8k envs -> $OUT/perf.tgz
 source experiments/gpu/session1.sh none
-R=runs/repro
+R=${R:-runs/repro}
 mkdir -p $R
 log=$OUT/log.txt
 for t in .carry/*.tgz; do
@@ -35,6 +35,16 @@ case ${1:?part} in
      rep --stages meta --minutes-per-policy ${META_MIN:-2.6}
      pack meta
      TAILN=40 rep --stages table ${SWEEP---no-sweep}
+     tar czf $OUT/table.tgz -C $R table timings.json ;;
+  rest) # after part 1 with LOW="pi1 pi2": the single compound policy (MIN minutes), the
+     # meta-policy (META_MIN), the table and the held-out layouts in one call; the table
+     # stage gets what is left of REST_S (580) s, and whatever it wrote is packed
+     rep --stages low --low-runs single --low-steps 60000000 --minutes-per-policy ${MIN:-2.0}
+     pack single
+     rep --stages meta --minutes-per-policy ${META_MIN:-1.4}
+     pack meta
+     TAILN=40 timeout $((${REST_S:-580} - SECONDS)) bash -c "$(declare -f py rep); R=$R log=$log \
+       REP_ARGS='${REP_ARGS:-}' rep --stages table --no-sweep"
      tar czf $OUT/table.tgz -C $R table timings.json ;;
   one) # short of device time: pi1, pi2, the meta-policy and the table in one call (no
      # single compound policy; part 1s adds it and the table again)
