@@ -351,8 +351,11 @@ def _plot_layouts(rows, env_name, episodes, path):
     ax.set_xticks(np.arange(len(seeds)), [str(s) for s in seeds])
     ax.set_xlabel('layout (course_seed)')
     ax.set_ylabel(label)
-  axes[0].legend(fontsize=7)
+  # One legend below both panels: inside one it hides bars.
+  handles, labels = axes[0].get_legend_handles_labels()
+  fig.legend(handles, labels, loc='lower center', ncol=len(names), fontsize=8, frameon=False)
   fig.suptitle(f'{env_name}: selectors on other layouts ({episodes} episodes each, 95% CI)')
+  fig.tight_layout(rect=(0, 0.07, 1, 1))
   return viz.save_figure(fig, str(path))
 
 

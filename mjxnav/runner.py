@@ -603,7 +603,8 @@ def evaluate_policy(env, policy_dir: str | os.PathLike, num_episodes: int = 256,
     env: registered name or env object; checked against the checkpoint.
     policy_dir: run directory (see `load_policy`).
     num_episodes: episodes from fresh resets (`split(PRNGKey(seed), num_episodes)`).
-    episode_length: time limit; None = the one the policy was trained with.
+    episode_length: time limit; None = `env_kwargs['episode_length']` if given (what
+      `mjxnav eval --env-set episode_length=N` sets), else the policy's training limit.
   Returns:
     dict of floats: return_mean, return_std, success_rate, length_mean,
     collision_rate, fault_rate, plus env_steps (of the checkpoint) and checkpoint.
@@ -614,7 +615,7 @@ def evaluate_policy(env, policy_dir: str | os.PathLike, num_episodes: int = 256,
   env_obj, _ = _make_env(env, env_kwargs)
   check_compatible(meta, env_obj)
   policy = greedy_policy(params, meta)
-  T = int(episode_length or meta['episode_length'])
+  T = int(episode_length or (env_kwargs or {}).get('episode_length') or meta['episode_length'])
   ev = dqn.make_evaluate(dqn.EpisodeWrapper(env_obj, T, action_repeat=1),
                          policy.network.apply, T)
   res = jax.jit(ev, static_argnums=2)(params, jax.random.PRNGKey(seed), int(num_episodes))
