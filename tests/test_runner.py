@@ -147,6 +147,24 @@ def test_load_policy_and_greedy_policy(straight):
   assert ev1 == ev2 and 0.0 <= ev1['success_rate'] <= 1.0
 
 
+def test_eval_time_limit_argument_then_env_override_then_training(straight, monkeypatch):
+  """`mjxnav eval --env-set episode_length=N` sets the evaluation's time limit."""
+  out, _ = straight
+  limits = []
+  real_evaluate = runner.dqn.make_evaluate
+  def spy(env, apply_fn, episode_length, *args, **kwargs):
+    limits.append(episode_length)
+    return real_evaluate(env, apply_fn, episode_length, *args, **kwargs)
+  monkeypatch.setattr(runner.dqn, 'make_evaluate', spy)
+  # The probe has no time-limit option of its own: give it the env without the override.
+  real_make = runner._make_env
+  monkeypatch.setattr(runner, '_make_env', lambda env, kwargs: real_make(env, None))
+  runner.evaluate_policy(ENV, out, 4)                                       # trained: 5
+  runner.evaluate_policy(ENV, out, 4, env_kwargs={'episode_length': 9})
+  runner.evaluate_policy(ENV, out, 4, episode_length=3, env_kwargs={'episode_length': 9})
+  assert limits == [5, 9, 3]
+
+
 def test_load_policy_errors(straight, tmp_path):
   out, _ = straight
   with pytest.raises(CheckpointError, match='no checkpoint directory'):
