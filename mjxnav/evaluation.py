@@ -402,10 +402,10 @@ def _plot_sweep_n(rows, env_name, episodes, path):
                      fmt='o-', label=name)
   axes[0].set_ylabel('success (%)')
   axes[1].set_ylabel('average cumulative reward')
+  ns_all = sorted({r['n_steps'] for r in rows})
   for ax in axes:
     ax.set_xlabel('meta-step length N (low-level steps)')
     ax.set_xscale('log')
-    ns_all = sorted({r['n_steps'] for r in rows})
     ax.set_xticks(ns_all, [str(n) for n in ns_all])
     ax.minorticks_off()
     ax.legend(fontsize=8)

@@ -758,7 +758,7 @@ class Renderer:
         # GL_REPEAT): a bilinear sample is one gather of 4 packed texels, with one index
         # per pixel, instead of 4 gathers whose 4 indices go through device memory.
         quad = [lv, np.roll(lv, -1, axis=1), np.roll(lv, -1, axis=0),
-                np.roll(np.roll(lv, -1, axis=0), -1, axis=1)]
+                np.roll(lv, (-1, -1), axis=(0, 1))]
         levels_all.append(np.stack([q.reshape(-1, 3) for q in quad], axis=1))
         offset += lv.shape[0] * lv.shape[1]
       info.append(rows)

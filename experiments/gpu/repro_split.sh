@@ -18,11 +18,21 @@ for t in .carry/*.tgz; do
   [[ -e $t ]] || continue
   p=$(basename $t .tgz); [[ -d $R/$p ]] || { echo "unpacking carried $p"; tar xzf $t -C $R; }
 done
-py() { PYTHONUNBUFFERED=1 python3 "$@" 2>&1 | stdbuf -oL tr '\r' '\n' | grep --line-buffered -v '^ *$' \
+# PY_TIMEOUT=S bounds one stage's process (the pipeline still returns what it printed).
+py() { PYTHONUNBUFFERED=1 ${PY_TIMEOUT:+timeout $PY_TIMEOUT} python3 "$@" 2>&1 | stdbuf -oL tr '\r' '\n' | grep --line-buffered -v '^ *$' \
        | grep --line-buffered -v '%|' | tee -a $log | tail -${TAILN:-25}; }
 rep() { py experiments/reproduce_turtlebot.py --out $R --preset gpu --no-video ${REP_ARGS:-} "$@"; }
 # Only the best checkpoint travels (last = params + target + Adam: ~27 MB, over $OUT's 16 MB a file).
 pack() { for p in "$@"; do tar czf $OUT/$p.tgz -C $R --exclude="$p/tb" --exclude="$p/checkpoints/last" $p; done; cp $R/timings.json $OUT/; }
+# The meta-policy (META_MIN minutes, default $1), then the 1000-episode table and the
+# held-out layouts (REP_ARGS="--heldout" skips them; SWEEP= adds the N sweep), packed.
+# With TABLE_BY=S the table stage stops S s after the call began, keeping what it wrote.
+meta_table() {
+  rep --stages meta --minutes-per-policy ${META_MIN:-$1}
+  pack meta
+  TAILN=40 PY_TIMEOUT=${TABLE_BY:+$((TABLE_BY - SECONDS))} rep --stages table ${SWEEP---no-sweep}
+  tar czf $OUT/table.tgz -C $R table timings.json
+}
 case ${1:?part} in
   1) # pi1, pi2 and the single compound policy (or those LOW names), MIN minutes each,
      # each packed when done
@@ -30,22 +40,13 @@ case ${1:?part} in
        rep --stages low --low-runs $p --low-steps 60000000 --minutes-per-policy ${MIN:-2.0}
        pack $p
      done ;;
-  2) # the meta-policy (META_MIN minutes), the 1000-episode table and the held-out layouts
-     # 1-3 (REP_ARGS="--heldout" skips them; SWEEP= adds the N sweep)
-     rep --stages meta --minutes-per-policy ${META_MIN:-2.6}
-     pack meta
-     TAILN=40 rep --stages table ${SWEEP---no-sweep}
-     tar czf $OUT/table.tgz -C $R table timings.json ;;
-  rest) # after part 1 with LOW="pi1 pi2": the single compound policy (MIN minutes), the
-     # meta-policy (META_MIN), the table and the held-out layouts in one call; the table
-     # stage gets what is left of REST_S (580) s, and whatever it wrote is packed
+  2) # the meta-policy and the table (meta_table)
+     meta_table 2.6 ;;
+  rest) # after part 1 with LOW="pi1 pi2": the single compound policy (MIN minutes), then
+     # meta_table in the same call; the table stage stops at REST_S (580) s
      rep --stages low --low-runs single --low-steps 60000000 --minutes-per-policy ${MIN:-2.0}
      pack single
-     rep --stages meta --minutes-per-policy ${META_MIN:-1.4}
-     pack meta
-     TAILN=40 timeout $((${REST_S:-580} - SECONDS)) bash -c "$(declare -f py rep); R=$R log=$log \
-       REP_ARGS='${REP_ARGS:-}' rep --stages table --no-sweep"
-     tar czf $OUT/table.tgz -C $R table timings.json ;;
+     TABLE_BY=${REST_S:-580} meta_table 1.4 ;;
   one) # short of device time: pi1, pi2, the meta-policy and the table in one call (no
      # single compound policy; part 1s adds it and the table again)
      for p in pi1 pi2; do
