@@ -100,6 +100,9 @@ def main(argv=None):
                       'the table (default 1 2 3; none: skip)')
   p.add_argument('--no-video', action='store_true')
   p.add_argument('--minutes-per-policy', type=float, help='wall-time cap of each training')
+  p.add_argument('--seed', type=int, default=0,
+                 help='replicate: trainings use seeds 100 * SEED + (1, 2, 3) for pi1, pi2, '
+                      'single and 100 * SEED for the meta-policy (default 0)')
   args = p.parse_args(argv)
   cfg = dict(PRESETS[args.preset])
   if args.elementary:
@@ -128,7 +131,8 @@ def main(argv=None):
         continue
       t0 = time.perf_counter()
       res = runner.train(env, out_dir=os.path.join(out, name), resume=True,
-                         overrides=[f'total_steps={low_steps}', f'seed={i + 1}', *common],
+                         overrides=[f'total_steps={low_steps}', f'seed={100 * args.seed + i + 1}',
+                                    *common],
                          env_kwargs=env_kwargs,
                          time_limit_s=limit)
       stamp(f'train_{name}', t0, env=env, env_steps=res.env_steps, best=res.best,
@@ -143,7 +147,8 @@ def main(argv=None):
                                env_kwargs={'random_start_fraction': 0.9, **image})
     meta_eval = cfg.get('meta_eval_every', max(meta_steps // 10, cfg['meta_envs']))
     mcommon = [f'num_envs={cfg["meta_envs"]}', f'eval_every={meta_eval}',
-               *cfg['dqn'], *cfg.get('meta_dqn', []), 'discount_mode=smdp', *args.meta_set]
+               *cfg['dqn'], *cfg.get('meta_dqn', []), 'discount_mode=smdp', f'seed={100 * args.seed}',
+               *args.meta_set]
     mcommon = [o for o in mcommon if not o.startswith(('burn_in', 'epsilon_decay_steps'))]
     mcommon = [o for o in mcommon if not o.startswith('iterations_per_chunk')]
     mcommon += [f'iterations_per_chunk={cfg.get("meta_chunk", 50)}',

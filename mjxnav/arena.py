@@ -248,6 +248,12 @@ class Course:
     k = self.cell_index(xy)
     return jnp.where(k >= 0, jnp.asarray(self.regions, jnp.int32)[jnp.maximum(k, 0)], -1)
 
+  def region_ahead(self, progress, distance):
+    """Region label (int32) of the centreline point `distance` m further along the
+    path than `progress` (the fraction of `length`, as `progress(xy)` gives). jnp."""
+    s = jnp.asarray(progress, jnp.float32) * self.length + distance
+    return self.region_at(self.centreline_point(s))
+
   def progress(self, xy):
     """Progress along the centreline in [0, 1] at `xy` (float (..., 2)). jnp.
 

@@ -5,6 +5,8 @@
   hand-crafted            the env's `handcrafted_selector(low)` where it has one (e.g.
                           turtlebot-dynamic: yield while a moving box threatens), else
                           the true region label -> policy (pi1 in region 0, pi2 in 1)
+  hand-crafted, look-ahead  (Turtlebot courses) the label of the path one meta-step of
+                          driving ahead (N x 5 cm): it hands over before a new region
   low-level (compound)    one DQN trained directly on the compound course (optional)
   pi1 alone, pi2 alone    each elementary policy on the whole course (named policies
                           of the env, e.g. 'drive', 'yield', are labelled by name)
@@ -29,6 +31,7 @@ from mjxnav.errors import CheckpointError, ConfigError
 
 LEARNED = 'meta-policy (learned)'
 HANDCRAFTED = 'hand-crafted meta-policy'
+HANDCRAFTED_AHEAD = 'hand-crafted, one meta-step look-ahead'
 SINGLE = 'low-level policy (compound env.)'
 
 
@@ -80,7 +83,14 @@ def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
   if hasattr(meta.env, 'handcrafted_selector'):
     selectors[HANDCRAFTED] = meta.env.handcrafted_selector(low)
   else:
-    selectors[HANDCRAFTED] = hier.region_selector(table or list(range(len(low))))
+    table = list(table or range(len(low)))
+    selectors[HANDCRAFTED] = hier.region_selector(table)
+    if hasattr(meta.env, 'lookahead_selector'):
+      # The same labels one meta-step ahead: a hand-over before the new region, where
+      # the paper's switcher (above) hands over inside it, after the other policy met
+      # the new theme's first walls.
+      selectors[HANDCRAFTED_AHEAD] = meta.env.lookahead_selector(
+          table, meta.env.meta_step_distance(n_steps))
   if single:
     selectors[SINGLE] = hier.constant_selector(len(low))
   for i, n in enumerate(names):

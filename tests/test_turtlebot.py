@@ -149,6 +149,30 @@ def test_course_queries_by_hand():
   np.testing.assert_array_equal(np.asarray(comp.region_at(jnp.asarray(comp.centres))), comp.regions)
 
 
+def test_lookahead_switcher_hands_over_one_meta_step_before_the_region():
+  # tiny-compound: cells 0-3 brick (region 0), 4-7 dark (1), 8-11 brick; cell k's
+  # centre lies k cells along the path, the first boundary 3.5 cells along it.
+  env = mjxnav.make('turtlebot-tiny-compound', obs='lidar', lidar_rays=8).unwrapped
+  course = env.course
+  cs = course.spec.cell_size
+  assert list(course.regions) == [0] * 4 + [1] * 4 + [0] * 4
+  d = env.meta_step_distance(10)
+  assert d == pytest.approx(10 * 0.25 * 0.2)  # 10 steps of 0.2 s at 0.25 m/s
+  assert d == pytest.approx(cs)
+  select = env.lookahead_selector([0, 1], d)
+  at = lambda cells: int(select(None, {'progress': jnp.float32(cells * cs / course.length)}, None))
+  # 0.6 cells before the boundary the region one cell ahead is already dark: pi2.
+  assert [at(2.4), at(2.6), at(3.0), at(6.4), at(6.6), at(7.4)] == [0, 1, 1, 1, 0, 0]
+  # No look-ahead is the region label itself.
+  same = env.lookahead_selector([0, 1], 0.0)
+  for cells in (0.0, 3.4, 3.6, 7.6, 10.0):
+    p = jnp.float32(cells * cs / course.length)
+    xy = course.centreline_point(cells * cs)
+    assert int(same(None, {'progress': p}, None)) == int(course.region_at(xy))
+  with pytest.raises(ConfigError, match='look-ahead'):
+    env.lookahead_selector([0, 1], -0.1)
+
+
 def _turn_patterns(course, k=4):
   """The distinct sequences of k consecutive turns along a course's path (-1 right,
   0 straight on, +1 left, from the cross product of successive cell steps)."""

@@ -6,6 +6,8 @@
 #   (REP_ARGS="--set eval_every=..." passes extra options to every stage)
 #   part 2: the meta-policy, eval-table          -> $OUT/meta.tgz table.tgz
 #   part one: pi1, pi2, meta, table without the single policy; part 1s: single + table
+#   part seed: a replicate (SEED=k) of single, meta, table over the shipped pi1, pi2
+#   part table: the table and held-out layouts again over carried meta and single runs
 #   part 3: the benchmark                        -> $OUT/bench_render.json
 #   part diag: renderer variants and kernels, training f32 vs bf16 -> $OUT/diag.tgz
 #   part perf: the renderer against its previous version, the benchmark, training at
@@ -60,6 +62,19 @@ case ${1:?part} in
   1s) # after part one: the single compound policy, then the full table
      rep --stages low --low-runs single --low-steps 60000000 --minutes-per-policy ${MIN:-1.6}
      pack single
+     TAILN=40 rep --stages table ${SWEEP---no-sweep}
+     tar czf $OUT/table.tgz -C $R table timings.json ;;
+  seed) # a replicate over the shipped pi1 and pi2 (SEED=k): the single compound policy
+     # and the meta-policy from seeds 100k+3 and 100k (MIN and META_MIN minutes, default
+     # 1.0), then the table and the held-out layouts, stopped at REST_S (580) s
+     for p in pi1 pi2; do [[ -d $R/$p ]] || cp -r mjxnav/assets/turtlebot/$p $R/; done
+     REP_ARGS="${REP_ARGS:-} --seed ${SEED:?replicate number}"
+     rep --stages low --low-runs single --low-steps 60000000 --minutes-per-policy ${MIN:-1.0}
+     pack single
+     TABLE_BY=${REST_S:-580} meta_table 1.0 ;;
+  table) # the table and the held-out layouts again over carried meta and single runs
+     # (.carry/meta.tgz, single.tgz) and the shipped pi1 and pi2
+     for p in pi1 pi2; do [[ -d $R/$p ]] || cp -r mjxnav/assets/turtlebot/$p $R/; done
      TAILN=40 rep --stages table ${SWEEP---no-sweep}
      tar czf $OUT/table.tgz -C $R table timings.json ;;
   3) timeout ${BENCH_S:-150} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \

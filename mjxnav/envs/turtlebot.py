@@ -175,6 +175,25 @@ class TurtlebotEnv(base.MjxEnv):
     self._start_yaw = jnp.asarray(np.array([p[1] for p in poses]), jnp.float32)
     self._qpos0, self._quat0 = _settled_pose(mj_model)
 
+  def lookahead_selector(self, table, distance: float):
+    """A hand-crafted meta-policy that looks ahead: policy `table[region]` for the
+    region of the course `distance` m further along the path than the robot (true
+    labels, `Course.region_ahead`), so it hands over before a new region rather than
+    inside it. `evaluation.build` uses one meta-step of driving forward."""
+    table = jnp.asarray(table, jnp.int32)
+    if distance < 0:
+      raise ConfigError(f'the look-ahead distance must be >= 0 m, got {distance}')
+
+    def select(obs, info, key):
+      del obs, key
+      region = self.course.region_ahead(info['progress'], distance)
+      return table[jnp.maximum(region, 0)]
+    return select
+
+  def meta_step_distance(self, n_steps: int) -> float:
+    """How far N steps of driving forward go (metres): 5 cm a step by default."""
+    return float(n_steps * self.config.forward_speed * self.dt)
+
   # ------------------------------------------------------------------ brax API
   @property
   def observation_size(self):
