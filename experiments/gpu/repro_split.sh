@@ -16,8 +16,9 @@ source experiments/gpu/session1.sh none
 R=${R:-runs/repro}
 mkdir -p $R
 log=$OUT/log.txt
+# (A replicate trains its own: carried runs, which a warm machine keeps, stay packed.)
 for t in .carry/*.tgz; do
-  [[ -e $t ]] || continue
+  [[ -e $t && ${1:-} != seed ]] || continue
   p=$(basename $t .tgz); [[ -d $R/$p ]] || { echo "unpacking carried $p"; tar xzf $t -C $R; }
 done
 # PY_TIMEOUT=S bounds one stage's process (the pipeline still returns what it printed).
