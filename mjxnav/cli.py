@@ -392,7 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
   s = sub.add_parser('eval-table', help="the paper's table: meta-policy vs hand-crafted vs single policies",
                      description='Evaluates the learned meta-policy, the hand-crafted '
                                  'switcher (the region label, or the env\'s own, e.g. '
-                                 'yield-on-threat), a single policy trained on the compound '
+                                 'yield-on-threat; on Turtlebot courses also the label one '
+                                 'meta-step ahead), a single policy trained on the compound '
                                  'course and each low-level policy alone, in one jitted '
                                  'sweep. Writes table.md, results.json, activation_map.png '
                                  'and an episode video.')

@@ -1,6 +1,7 @@
 """The meta-env and selectors against hand-computed rollouts and the underlying env."""
 
 import dataclasses
+import json
 
 import jax
 import jax.numpy as jnp
@@ -266,3 +267,34 @@ def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
   assert (tmp_path / 'sweep_layouts.png').stat().st_size > 0
   with pytest.raises(ConfigError, match='repeat'):
     evaluation.sweep_layouts('probe', ['pi1'], None, str(tmp_path), [2, 2])
+
+
+def test_replicate_summary_by_hand(tmp_path):
+  # Two runs of the table; the second adds a baseline and has held-out layouts.
+  from experiments import summarize_seeds
+  def write(name, results, layouts=None):
+    t = tmp_path / name / 'table'
+    t.mkdir(parents=True)
+    (t / 'results.json').write_text(json.dumps({'results': {
+        p: {'return_mean': r, 'success_rate': s} for p, (r, s) in results.items()}}))
+    if layouts:
+      (t / 'sweep_layouts.json').write_text(json.dumps([
+          {'course_seed': c, 'policy': p, 'return_mean': r, 'success_rate': s}
+          for c, p, r, s in layouts]))
+    return str(tmp_path / name)
+  a = write('a', {'learned': (900.0, 0.3), 'single': (800.0, 0.5)})
+  b = write('b', {'learned': (1000.0, 0.5), 'extra': (10.0, 0.0), 'single': (600.0, 0.1)},
+            [(1, 'learned', 1200.0, 0.6), (2, 'learned', 800.0, 0.2)])
+  s = summarize_seeds.summarize([summarize_seeds.load_run(a), summarize_seeds.load_run(b)])
+  assert list(s['train']) == ['learned', 'extra', 'single']  # the fuller run's order
+  learned = s['train']['learned']
+  assert learned['reward_mean'] == pytest.approx(950.0)
+  assert learned['reward_sd'] == pytest.approx(np.sqrt(2 * 50.0 ** 2))  # ddof=1 of 2 runs
+  assert learned['success_mean'] == pytest.approx(0.4)
+  assert s['train']['extra']['reward'] == [None, 10.0] and s['train']['extra']['runs'] == 1
+  assert np.isnan(s['train']['extra']['reward_sd'])
+  held = s['heldout']['learned']
+  assert held['runs'] == 1 and held['reward'] == [None, pytest.approx(1000.0)]
+  assert held['success_mean'] == pytest.approx(0.4)
+  text = summarize_seeds.format_markdown(s, ['a', 'b'])
+  assert '| extra | – | 10.0 / 0.0% |' in text
