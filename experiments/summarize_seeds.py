@@ -68,8 +68,8 @@ def summarize(runs: list[dict]) -> dict:
 
 def format_markdown(summary: dict, names: list[str]) -> str:
   lines = []
-  titles = {'train': 'the layout the policies trained on (1,000 episodes a run)',
-            'heldout': 'the held-out layouts (mean over the layouts, 512 episodes each)'}
+  titles = {'train': 'the layout the policies trained on',
+            'heldout': 'the held-out layouts (the mean over the layouts)'}
   for where, rows in summary.items():
     if not rows:
       continue
