@@ -161,14 +161,13 @@ def test_lookahead_switcher_hands_over_one_meta_step_before_the_region():
   assert d == pytest.approx(cs)
   select = env.lookahead_selector([0, 1], d)
   at = lambda cells: int(select(None, {'progress': jnp.float32(cells * cs / course.length)}, None))
-  # 0.6 cells before the boundary the region one cell ahead is already dark: pi2.
+  # Looking one cell ahead, it picks pi2 from 2.5 cells along the path (the boundary
+  # at 3.5 minus one cell) and pi1 again from 6.5.
   assert [at(2.4), at(2.6), at(3.0), at(6.4), at(6.6), at(7.4)] == [0, 1, 1, 1, 0, 0]
-  # No look-ahead is the region label itself.
+  # Without look-ahead it hands over at the boundaries themselves (3.5 and 7.5 cells).
   same = env.lookahead_selector([0, 1], 0.0)
-  for cells in (0.0, 3.4, 3.6, 7.6, 10.0):
-    p = jnp.float32(cells * cs / course.length)
-    xy = course.centreline_point(cells * cs)
-    assert int(same(None, {'progress': p}, None)) == int(course.region_at(xy))
+  at0 = lambda cells: int(same(None, {'progress': jnp.float32(cells * cs / course.length)}, None))
+  assert [at0(0.0), at0(3.4), at0(3.6), at0(7.4), at0(7.6), at0(10.0)] == [0, 0, 1, 1, 0, 0]
   with pytest.raises(ConfigError, match='look-ahead'):
     env.lookahead_selector([0, 1], -0.1)
 

@@ -180,14 +180,13 @@ class TurtlebotEnv(base.MjxEnv):
     region of the course `distance` m further along the path than the robot (true
     labels, `Course.region_ahead`), so it hands over before a new region rather than
     inside it. `evaluation.build` uses one meta-step of driving forward."""
-    table = jnp.asarray(table, jnp.int32)
+    from mjxnav import hier
     if distance < 0:
       raise ConfigError(f'the look-ahead distance must be >= 0 m, got {distance}')
+    by_region = hier.region_selector(table)
 
     def select(obs, info, key):
-      del obs, key
-      region = self.course.region_ahead(info['progress'], distance)
-      return table[jnp.maximum(region, 0)]
+      return by_region(obs, {**info, 'region': self.course.region_ahead(info['progress'], distance)}, key)
     return select
 
   def meta_step_distance(self, n_steps: int) -> float:
