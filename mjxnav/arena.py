@@ -280,6 +280,16 @@ class Course:
     prog = jnp.where(kk == self.n - 1, 1.0, prog)
     return jnp.where(k >= 0, prog, 0.0)
 
+  def region_spans(self) -> list[tuple[float, float, int]]:
+    """The course's blocks along the centreline: (start, end, region) in metres of
+    arc length (as `progress(xy) * length`). A block starts where the path enters its
+    first cell (half a cell before that cell's centre; the start cell's block at 0)
+    and the last ends at `length`, the goal cell's entry."""
+    cs = self.spec.cell_size
+    starts = [0] + [k for k in range(1, self.n) if self.regions[k] != self.regions[k - 1]]
+    edges = [0.0] + [(k - 0.5) * cs for k in starts[1:]] + [self.length]
+    return [(edges[i], edges[i + 1], int(self.regions[k])) for i, k in enumerate(starts)]
+
   def centreline_point(self, s):
     """The centreline point (float32 (..., 2)) at arc length `s` metres (clipped). jnp."""
     cs = self.spec.cell_size

@@ -395,8 +395,12 @@ def build_parser() -> argparse.ArgumentParser:
                                  'yield-on-threat; on Turtlebot courses also the label one '
                                  'meta-step ahead), a single policy trained on the compound '
                                  'course and each low-level policy alone, in one jitted '
-                                 'sweep. Writes table.md, results.json, activation_map.png '
-                                 'and an episode video.')
+                                 'sweep. Writes table.md, results.json, episodes.npz (each '
+                                 'episode\'s outcome), activation_map.png, '
+                                 'an episode video and, on Turtlebot courses, '
+                                 'episode_ends.png (how far along the course each policy\'s '
+                                 'episodes got, and where they ended) with its table of '
+                                 'blocks reached in table.md.')
   _add_env(s)
   _env_options(s)
   s.add_argument('--meta', help='train-meta run directory (the learned meta-policy)')

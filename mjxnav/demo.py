@@ -78,5 +78,5 @@ def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
                               episodes=32 if quick else 48, video=False)
   wall = time.perf_counter() - t_start
   print(f'\ndemo done in {wall:.0f} s: {out}/course.png, {out}/table/table.md, '
-        f'{out}/table/activation_map.png')
+        f'{out}/table/activation_map.png, {out}/table/episode_ends.png')
   return {'wall_s': wall, **rec}

@@ -10,8 +10,12 @@
   low-level (compound)    one DQN trained directly on the compound course (optional)
   pi1 alone, pi2 alone    each elementary policy on the whole course (named policies
                           of the env, e.g. 'drive', 'yield', are labelled by name)
-and writes `table.md`, `results.json`, `activation_map.png` and (optionally) a video:
-top-down view with the camera image beside it, or, for a LIDAR env, the scan.
+and writes `table.md`, `results.json`, `episodes.npz` (every episode's outcome),
+`activation_map.png` and (optionally) a video:
+top-down view with the camera image beside it, or, for a LIDAR env, the scan. On
+Turtlebot courses also `episode_ends.png` and a table (in `table.md` and
+`results.json['reached']`) of how far along the course each selector's episodes got:
+which blocks they entered, and where and under which policy they ended.
 """
 
 from __future__ import annotations
@@ -121,23 +125,80 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   table = hier.format_table(results, first=table_episodes)
   header = (f'{env_name}, N = {n_steps}, {episodes} episodes per policy '
             f'(first {table_episodes} as in the paper), seed {seed}\n\n')
-  (out / 'table.md').write_text(header + table + '\n')
   summary = {name: r.summary() | {f'first{table_episodes}': r.summary(table_episodes)}
              for name, r in results.items()}
   record = {'env': env_name, 'n_steps': n_steps, 'episodes': episodes, 'seed': seed,
             'low': list(low), 'single': single, 'meta_dir': meta_dir,
             'wall_s_incl_compile': wall, 'device': str(jax.devices()[0]),
             'results': summary}
+  course = getattr(meta.env, 'course', None)
+  ends = hasattr(course, 'region_spans')  # courses with blocks along a path
+  if ends:
+    record['reached'] = reached_blocks(results, course)
+    table += '\n\n' + format_reached(record['reached'])
+  (out / 'table.md').write_text(header + table + '\n')
   (out / 'results.json').write_text(json.dumps(record, indent=1))
-  files = [out / 'table.md', out / 'results.json']
+  files = [out / 'table.md', out / 'results.json', write_episodes(results, out / 'episodes.npz')]
   # Only the low-level policies: the single compound policy is run alone, never picked.
   files.append(write_activation_maps(meta, results, names[:len(low)], out / 'activation_map.png'))
+  if ends:
+    files.append(write_episode_ends(course, results, names, out / 'episode_ends.png'))
   if video and LEARNED in selectors:
     files.append(write_episode_video(env_name, low, n_steps, meta_dir, out / 'episode.mp4',
                                      env_kwargs=env_kwargs, seed=seed))
   record['files'] = [str(f) for f in files if f is not None]  # what was written, in order
   print(header + table)
   return record
+
+
+EPISODE_FIELDS = ('returns', 'success', 'length', 'collision', 'end_xy', 'end_progress',
+                  'end_active')
+
+
+def write_episodes(results, path) -> Path:
+  """Every episode's outcome, for analyses the table does not make (e.g. paired
+  comparisons: episode i starts from the same key under every policy). `policies`
+  (S,) names the rows; each field is (S, E, ...) as in `hier.EvalResult`."""
+  np.savez_compressed(path, policies=np.array(list(results)),
+                      **{f: np.stack([getattr(r, f) for r in results.values()])
+                         for f in EPISODE_FIELDS})
+  return Path(path)
+
+
+def reached_blocks(results, course) -> dict[str, dict[str, float]]:
+  """Per selector, the fraction of its episodes that got into each block of the
+  course after the first ('dark 1', 'brick 2', ...; blocks numbered per theme) and
+  that reached the goal: where along the course the episodes are lost."""
+  from mjxnav import arena
+  seen: dict[str, int] = {}
+  starts = []
+  for s0, _, region in course.region_spans():
+    theme = arena.THEMES[region].name
+    seen[theme] = seen.get(theme, 0) + 1
+    starts.append((f'{theme} {seen[theme]}', s0))
+  out = {}
+  for sel, r in results.items():
+    got = np.where(r.success > 0, course.length, r.end_progress * course.length)
+    out[sel] = {label: float((got >= s0).mean()) for label, s0 in starts[1:]}
+    out[sel]['goal'] = float((r.success > 0).mean())
+  return out
+
+
+def format_reached(reached: dict[str, dict[str, float]]) -> str:
+  """Markdown: selectors x blocks, the % of episodes that got into each."""
+  cols = list(next(iter(reached.values())))
+  lines = ['Episodes that got into each block of the course (%):', '',
+           '| policy | ' + ' | '.join(cols) + ' |', '|---|' + '---|' * len(cols)]
+  for sel, row in reached.items():
+    lines.append(f'| {sel} | ' + ' | '.join(f'{100 * row[c]:.1f}' for c in cols) + ' |')
+  return '\n'.join(lines)
+
+
+def write_episode_ends(course, results, names, path):
+  from mjxnav import viz
+  ends = [(title, r.end_xy, r.end_progress, r.success, r.end_active) for title, r in results.items()]
+  fig = viz.episode_ends(course, ends, names)
+  return viz.save_figure(fig, str(path))
 
 
 def write_activation_maps(meta, results, names, path):
@@ -289,23 +350,29 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   trained on one layout may have learned that layout by heart?
 
   A layout is the model itself (walls are static geoms), so each one compiles its
-  own sweep. Writes sweep_layouts.{json,md,png}; returns {'rows': [...]}.
+  own sweep. Writes sweep_layouts.{json,md,png} and, on Turtlebot courses, each
+  layout's episode_ends_layout{seed}.png (rows hold `reached`); returns {'rows': [...]}.
   """
   course_seeds = check_course_seeds(course_seeds)
   spec = _meta_spec(meta_dir) if meta_dir else {}
   base_kwargs = dict(_eval_env_kwargs(spec, env_kwargs))
   n_steps = int(n_steps or spec.get('n_steps', 10))
   rows = []
-  for cs in course_seeds:
-    meta, selectors, _ = build(env_name, low, n_steps, meta_dir, single,
-                               {**base_kwargs, 'course_seed': cs})
-    res = hier.make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
-    for name, r in res.items():
-      rows.append({'course_seed': cs, 'policy': name, **r.summary()})
-    print(f'layout {cs}: ' + ', '.join(
-        f'{name} {100 * r.success.mean():.1f}% / {r.returns.mean():.1f}' for name, r in res.items()))
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
+  for cs in course_seeds:
+    meta, selectors, names = build(env_name, low, n_steps, meta_dir, single,
+                                   {**base_kwargs, 'course_seed': cs})
+    res = hier.make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
+    course = getattr(meta.env, 'course', None)
+    reached = reached_blocks(res, course) if hasattr(course, 'region_spans') else {}
+    for name, r in res.items():
+      rows.append({'course_seed': cs, 'policy': name, **r.summary(),
+                   **({'reached': reached[name]} if reached else {})})
+    if reached:
+      write_episode_ends(course, res, names, out / f'episode_ends_layout{cs}.png')
+    print(f'layout {cs}: ' + ', '.join(
+        f'{name} {100 * r.success.mean():.1f}% / {r.returns.mean():.1f}' for name, r in res.items()))
   (out / 'sweep_layouts.json').write_text(json.dumps(rows, indent=1))
   (out / 'sweep_layouts.md').write_text(format_layout_table(rows, env_name, episodes) + '\n')
   _plot_layouts(rows, env_name, episodes, out / 'sweep_layouts.png')

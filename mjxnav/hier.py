@@ -310,12 +310,16 @@ def greedy_selector(q_apply: Callable[[Any, Any], jax.Array], params) -> Selecto
 @dataclasses.dataclass(frozen=True)
 class EvalResult:
   """Per-episode outcomes of one selector (numpy): return, success, length (low-level
-  steps), collision; and traces of the first `keep_traces` episodes."""
+  steps), collision, where the episode ended; and traces of the first `keep_traces`
+  episodes."""
   name: str
   returns: np.ndarray
   success: np.ndarray
   length: np.ndarray
   collision: np.ndarray
+  end_xy: np.ndarray  # (E, 2) the robot's position when the episode ended
+  end_progress: np.ndarray  # (E,) info['progress'] there; NaN for envs without one
+  end_active: np.ndarray  # (E,) the policy running when it ended (-1: none ran)
   trace_xy: np.ndarray  # (E, T*N, 2)
   trace_active: np.ndarray  # (E, T*N) policy index, -1 after the episode ended
   trace_region: np.ndarray  # (E, T*N)
@@ -361,7 +365,7 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
     state = meta_env.reset(k_reset)
 
     def body(carry, k):
-      state, done, ret, length, coll, succ = carry
+      state, done, ret, length, coll, succ, last = carry
       k_sel, k_step = jax.random.split(k)
       a = select(which, state.obs, state.info, k_sel)
       state = state.replace(info={**state.info, 'rng': k_step})
@@ -374,13 +378,17 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
       succ = jnp.maximum(succ, alive * nxt.info['success'])
       tr = nxt.info['trace']
       active = jnp.where(tr['alive'] * alive > 0, a, -1)
-      return (state2, jnp.maximum(done, nxt.done), ret, length, coll, succ), (tr['xy'], active, tr['region'])
+      last = jnp.where(alive > 0, a, last)
+      carry = (state2, jnp.maximum(done, nxt.done), ret, length, coll, succ, last)
+      return carry, (tr['xy'], active, tr['region'])
 
     zero = jnp.zeros((), jnp.float32)
     carry, (xy, active, region) = jax.lax.scan(
-        body, (state, zero, zero, zero, zero, zero), jax.random.split(k_run, steps))
-    _, _, ret, length, coll, succ = carry
-    return ret, succ, length, coll, xy.reshape(-1, 2), active.reshape(-1), region.reshape(-1)
+        body, (state, zero, zero, zero, zero, zero, jnp.int32(-1)), jax.random.split(k_run, steps))
+    final, _, ret, length, coll, succ, last = carry
+    # Nothing moves after done, so the final inner state is where the episode ended.
+    return (ret, succ, length, coll, *_episode_end(final.pipeline_state), last,
+            xy.reshape(-1, 2), active.reshape(-1), region.reshape(-1))
 
   combos = [(j,) for j in range(len(names))]
   run = _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh)
@@ -428,7 +436,7 @@ def make_n_sweep(meta_env: MetaEnv, selectors: Mapping[str, Selector], n_values:
 
     def body(carry, tk):
       t, k = tk
-      inner, pstates, active, left, done, ret, length, coll, succ = carry
+      inner, pstates, active, left, done, ret, length, coll, succ, last = carry
       k_sel, k_step = jax.random.split(k)
       done = jnp.maximum(done, (t >= limit).astype(jnp.float32))  # the time limit
       # Lazy meta-envs leave obs stale between meta-steps; a pick needs a fresh one.
@@ -443,15 +451,17 @@ def make_n_sweep(meta_env: MetaEnv, selectors: Mapping[str, Selector], n_values:
       coll = jnp.maximum(coll, alive * inner2.info['collision'])
       succ = jnp.maximum(succ, alive * inner2.info['success'])
       rec = (inner2.info['xy'], jnp.where(alive > 0, active, -1), inner.info['region'])
-      return (inner2, pstates2, active, left, done2, ret, length, coll, succ), rec
+      last = jnp.where(alive > 0, active, last)
+      return (inner2, pstates2, active, left, done2, ret, length, coll, succ, last), rec
 
     zero = jnp.zeros((), jnp.float32)
     zi = jnp.zeros((), jnp.int32)
-    carry0 = (state.pipeline_state, state.info['pstates'], zi, zi, zero, zero, zero, zero, zero)
+    carry0 = (state.pipeline_state, state.info['pstates'], zi, zi, zero, zero, zero, zero, zero,
+              jnp.int32(-1))
     carry, (xy, active, region) = jax.lax.scan(
         body, carry0, (jnp.arange(steps), jax.random.split(k_run, steps)))
-    ret, length, coll, succ = carry[5:]
-    return ret, succ, length, coll, xy, active, region
+    ret, length, coll, succ, last = carry[5:]
+    return ret, succ, length, coll, *_episode_end(carry[0]), last, xy, active, region
 
   combos = [(j, n, lim) for n, lim in zip(n_values, limits) for j in range(len(names))]
   run = _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh)
@@ -467,9 +477,20 @@ def make_n_sweep(meta_env: MetaEnv, selectors: Mapping[str, Selector], n_values:
   return evaluate
 
 
+def _episode_end(inner: State):
+  """(xy (2,), progress ()) of a frozen inner state: where its episode ended."""
+  progress = inner.info.get('progress', jnp.float32(jnp.nan))
+  return inner.info['xy'].astype(jnp.float32), jnp.asarray(progress, jnp.float32)
+
+
+# Outputs of an evaluated episode that are one per episode (the rest are traces):
+# return, success, length, collision, end xy, end progress, end policy.
+_PER_EPISODE = 7
+
+
 def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh):
-  """`run(key)` -> per combo a tuple of numpy arrays (return, success, length,
-  collision: (E,); traces: (keep_traces, T, ...)) of `episode(*combo, key_i)` over
+  """`run(key)` -> per combo a tuple of numpy arrays (the `_PER_EPISODE` outcomes:
+  (E, ...); traces: (keep_traces, T, ...)) of `episode(*combo, key_i)` over
   episodes i, in one jitted call with the episodes split over the devices of `mesh`
   (default: every device; `shard_map`). Episode i gets key i of
   `split(key, num_episodes)` whatever the device count; every combo plays the same keys.
@@ -491,7 +512,8 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh):
     args = [jnp.repeat(col, n_ep) for col in columns]
     res = jax.vmap(episode)(*args, jnp.tile(keys, (n_c, 1)))
     res = jax.tree.map(lambda x: x.reshape((n_c, n_ep) + x.shape[1:]), res)
-    return [tuple(x[c] for x in res[:4]) + tuple(x[c, :kt] for x in res[4:]) for c in range(n_c)]
+    return [tuple(x[c] for x in res[:_PER_EPISODE]) + tuple(x[c, :kt] for x in res[_PER_EPISODE:])
+            for c in range(n_c)]
 
   sharded = distributed.shard_map(shard, mesh, in_specs=P(distributed.AXIS),
                                   out_specs=P(distributed.AXIS))
@@ -502,8 +524,8 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh):
     keys = jax.random.split(key, num_episodes)
     pad = jnp.zeros((padded - num_episodes,) + keys.shape[1:], keys.dtype)
     out = sharded(jnp.concatenate([keys, pad]))
-    return [tuple(x[:num_episodes] for x in v[:4]) + tuple(x[:keep_traces] for x in v[4:])
-            for v in out]
+    return [tuple(x[:num_episodes] for x in v[:_PER_EPISODE])
+            + tuple(x[:keep_traces] for x in v[_PER_EPISODE:]) for v in out]
 
   def run(key):
     return [tuple(np.asarray(x) for x in v) for v in jax.device_get(jitted(key))]

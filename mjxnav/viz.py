@@ -105,6 +105,58 @@ def activation_map(course, paths: Sequence[tuple[str, np.ndarray, np.ndarray]],
   return fig
 
 
+def episode_ends(course, ends: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+                 policy_names: Sequence[str], maps_per_row: int = 3):
+  """Where episodes end, over many episodes: on top, the fraction of each selector's
+  episodes that got at least s metres along the course (regions shaded as on the
+  floor); below, one map per selector with the end of every failed episode, coloured
+  by the policy running when it ended.
+
+  Each end is (title, end_xy float (E, 2), end_progress float (E,), success (E,),
+  end_active int (E,)); `course` has `draw(ax)`, `length` and `region_spans()`.
+  """
+  from mjxnav import arena
+  plt = _plt()
+  cols = min(maps_per_row, len(ends))
+  rows = -(-len(ends) // cols)
+  # Map rows as tall as the course's aspect needs (draw() fixes it), plus the title.
+  span = course.walls[:, :2].max(0) - course.walls[:, :2].min(0) + 0.6
+  map_h = 5.2 * span[1] / span[0] + 1.1
+  fig = plt.figure(figsize=(5.2 * cols, 3.4 + map_h * rows))
+  grid = fig.add_gridspec(1 + rows, cols, height_ratios=[3.4] + [map_h] * rows)
+  ax = fig.add_subplot(grid[0, :])
+  for s0, s1, region in course.region_spans():
+    ax.axvspan(s0, s1, color=np.array(arena.THEMES[region].floor_rgb) / 255, alpha=0.25, lw=0)
+  s = np.linspace(0.0, course.length, 400)
+  for i, (title, _, progress, success, _) in enumerate(ends):
+    reached = np.where(np.asarray(success) > 0, course.length, np.asarray(progress) * course.length)
+    # Dash patterns keep equal curves (e.g. a switcher that never switches and the
+    # policy it runs) visible on top of each other.
+    ax.plot(s, (reached[None, :] >= s[:, None]).mean(1), lw=1.8, label=title, color=f'C{i}',
+            ls=('-', '--', ':', '-.')[i % 4])
+  ax.set_xlim(0.0, course.length)
+  ax.set_ylim(0.0, 1.02)
+  ax.set_xlabel('distance along the course (m)')
+  ax.set_ylabel('fraction of episodes that got there')
+  ax.set_title(f'How far along the course the episodes got ({len(ends[0][2])} per policy)')
+  ax.legend(fontsize=8, loc='best')
+  for k, (title, xy, _, success, active) in enumerate(ends):
+    ax = fig.add_subplot(grid[1 + k // cols, k % cols])
+    course.draw(ax, show_centreline=False)
+    failed = np.asarray(success) <= 0
+    xy, active = np.asarray(xy), np.asarray(active)
+    for p, name in enumerate(policy_names):
+      sel = failed & (active == p)
+      if sel.any():
+        ax.scatter(xy[sel, 0], xy[sel, 1], s=14, marker='x', lw=1.0, alpha=0.6, zorder=3,
+                   color=POLICY_COLOURS[p % len(POLICY_COLOURS)], label=f'{name} ({sel.sum()})')
+    if failed.any():
+      ax.legend(loc='best', fontsize=7, title='ended under', title_fontsize=7)
+    ax.set_title(f'{title}\n{int((~failed).sum())} of {len(failed)} reached the goal', fontsize=9)
+  fig.tight_layout()
+  return fig
+
+
 CURVE_METRICS = ('eval/success_rate', 'eval/return_mean', 'train/return_mean', 'train/loss')
 
 

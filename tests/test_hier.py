@@ -103,6 +103,12 @@ def test_region_selector_is_perfect_on_the_probe(probe_meta):
   active = res['hand-crafted'].trace_active[0]
   np.testing.assert_array_equal(active[:12], [0] * 6 + [1] * 6)
   assert np.all(active[12:] == -1)
+  # Where each ended, and what ran then: the goal (x = 12) under pi2; pi1 stopped at
+  # the boundary (x = 6, progress 0.5); pi2 alone at the start.
+  for name, x, policy in (('hand-crafted', 12, 1), ('pi1 alone', 6, 0), ('pi2 alone', 0, 1)):
+    np.testing.assert_array_equal(res[name].end_xy, [[x, 0]] * 4, err_msg=name)
+    np.testing.assert_allclose(res[name].end_progress, x / 12, err_msg=name)
+    np.testing.assert_array_equal(res[name].end_active, policy, err_msg=name)
 
 
 def test_n_sweep_is_one_compilation_and_matches_hand_computed_returns(probe_meta):
@@ -125,6 +131,10 @@ def test_n_sweep_is_one_compilation_and_matches_hand_computed_returns(probe_meta
     np.testing.assert_allclose(res[n]['pi2 alone'].returns, -10.0)
   active = res[4]['hand-crafted'].trace_active[0]
   np.testing.assert_array_equal(active[:8], [0] * 7 + [-1])  # pi1 for 7 steps, then over
+  # ... its crash step (the 7th) into region 1 leaves it at the boundary, under pi1.
+  np.testing.assert_array_equal(res[4]['hand-crafted'].end_xy, [[6, 0]] * 3)
+  np.testing.assert_array_equal(res[4]['hand-crafted'].end_active, 0)
+  np.testing.assert_allclose(res[6]['hand-crafted'].end_progress, 1.0)
 
 
 def test_n_sweep_equals_the_meta_step_evaluator(probe_meta):
@@ -139,7 +149,8 @@ def test_n_sweep_equals_the_meta_step_evaluator(probe_meta):
                               num_episodes=2)(jax.random.PRNGKey(3))
     for name in selectors:
       a, b = sweep[n][name], ref[name]
-      for field in ('returns', 'success', 'length', 'collision'):
+      for field in ('returns', 'success', 'length', 'collision', 'end_xy', 'end_progress',
+                    'end_active'):
         np.testing.assert_allclose(getattr(a, field), getattr(b, field), err_msg=f'{name} N={n}')
       t = b.trace_active.shape[1]  # the sweep runs the longest N's limit (40 > 36 at N=2)
       np.testing.assert_array_equal(a.trace_active[0, :t], b.trace_active[0])
@@ -209,7 +220,8 @@ def test_bad_meta_configs():
 
 def test_summary_intervals_by_hand():
   r = hier.EvalResult('x', np.array([1.0, 2.0, 3.0, 4.0]), np.array([1.0, 0.0, 1.0, 1.0]),
-                      np.ones(4), np.zeros(4), np.zeros((1, 1, 2)), np.zeros((1, 1)), np.zeros((1, 1)))
+                      np.ones(4), np.zeros(4), np.zeros((4, 2)), np.zeros(4), np.zeros(4, np.int32),
+                      np.zeros((1, 1, 2)), np.zeros((1, 1)), np.zeros((1, 1)))
   s = r.summary()
   assert s['return_mean'] == 2.5
   assert s['return_ci95'] == pytest.approx(1.96 * np.std([1, 2, 3, 4], ddof=1) / 2)
@@ -267,6 +279,43 @@ def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
   assert (tmp_path / 'sweep_layouts.png').stat().st_size > 0
   with pytest.raises(ConfigError, match='repeat'):
     evaluation.sweep_layouts('probe', ['pi1'], None, str(tmp_path), [2, 2])
+
+
+class _ProbeCourse:
+  """What eval-table's course plots need of a course, for `RegionProbe` (x in cells)."""
+  length = 12.0
+  walls = np.array([[6.0, 0.0, 0.0, 6.0, 0.5, 0.1]])  # one box along the corridor
+
+  def region_spans(self):
+    return [(0.0, 6.0, 0), (6.0, 12.0, 1)]
+
+  def draw(self, ax, show_centreline=True):
+    ax.set_xlim(-0.5, 12.5)
+
+
+def test_eval_table_writes_where_episodes_end(monkeypatch, tmp_path):
+  """The blocks table and episodes.npz by hand: the switcher crosses both blocks, pi1
+  alone stops at the boundary (x = 6, the second block's start), pi2 alone at x = 0."""
+  from mjxnav import evaluation
+  env = RegionProbe()
+  env.course = _ProbeCourse()
+  meta = hier.MetaEnv(env, [hier.ConstantPolicy(0, 'pi1'), hier.ConstantPolicy(1, 'pi2')], 3)
+  selectors = {evaluation.HANDCRAFTED: hier.region_selector([0, 1]),
+               'pi1 alone': hier.constant_selector(0), 'pi2 alone': hier.constant_selector(1)}
+  monkeypatch.setattr(evaluation, 'build', lambda *a, **k: (meta, selectors, ['pi1', 'pi2']))
+  rec = evaluation.eval_table('probe', ['pi1', 'pi2'], None, str(tmp_path), n_steps=3,
+                              episodes=3, table_episodes=2, video=False)
+  assert rec['reached'] == {evaluation.HANDCRAFTED: {'dark 1': 1.0, 'goal': 1.0},
+                            'pi1 alone': {'dark 1': 1.0, 'goal': 0.0},
+                            'pi2 alone': {'dark 1': 0.0, 'goal': 0.0}}
+  md = (tmp_path / 'table.md').read_text()
+  assert '| pi1 alone | 100.0 | 0.0 |' in md and '| pi2 alone | 0.0 | 0.0 |' in md
+  ep = np.load(tmp_path / 'episodes.npz')
+  assert list(ep['policies']) == list(selectors)
+  np.testing.assert_array_equal(ep['end_xy'][:, :, 0], [[12] * 3, [6] * 3, [0] * 3])
+  np.testing.assert_array_equal(ep['end_active'], [[1] * 3, [0] * 3, [1] * 3])
+  np.testing.assert_array_equal(ep['returns'], [[12] * 3, [-4] * 3, [-10] * 3])
+  assert (tmp_path / 'episode_ends.png').stat().st_size > 0
 
 
 def test_replicate_summary_by_hand(tmp_path):

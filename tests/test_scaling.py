@@ -344,7 +344,8 @@ def _worker_devices(out: Path):
             for n in (1, 4)]
   for name in selectors:
     a, b = sweeps[0][name], sweeps[1][name]
-    for f in ('returns', 'success', 'length', 'collision', 'trace_xy', 'trace_active'):
+    for f in ('returns', 'success', 'length', 'collision', 'end_xy', 'end_active', 'trace_xy',
+              'trace_active'):
       np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f'{name}.{f}')
   assert sweeps[0]['random'].returns.shape == (10,)
   assert len(set(sweeps[0]['random'].returns.tolist())) > 1

@@ -172,6 +172,24 @@ def test_lookahead_switcher_hands_over_one_meta_step_before_the_region():
     env.lookahead_selector([0, 1], -0.1)
 
 
+def test_blocks_reached_along_the_course_by_hand():
+  from mjxnav import evaluation, hier
+  course = arena.make_course('tiny-compound')  # cells 0-3 brick, 4-7 dark, 8-11 brick
+  cs = course.spec.cell_size
+  want = [(0.0, 3.5 * cs, 0), (3.5 * cs, 7.5 * cs, 1), (7.5 * cs, 10.5 * cs, 0)]
+  np.testing.assert_allclose(course.region_spans(), want)
+  # Five episodes ending 0.5, 3.6, 7.4 and 8 cells along the path, and one at the goal.
+  arc = np.array([0.5, 3.6, 7.4, 8.0, 10.5]) * cs
+  success = np.array([0, 0, 0, 0, 1.0])
+  e = len(arc)
+  r = hier.EvalResult('x', np.zeros(e), success, np.zeros(e), 1 - success, np.zeros((e, 2)),
+                      arc / course.length, np.zeros(e, np.int32), np.zeros((1, 1, 2)),
+                      np.zeros((1, 1)), np.zeros((1, 1)))
+  reached = evaluation.reached_blocks({'x': r}, course)
+  assert reached == {'x': {'dark 1': 0.8, 'brick 2': 0.4, 'goal': 0.2}}
+  assert '| x | 80.0 | 40.0 | 20.0 |' in evaluation.format_reached(reached)
+
+
 def _turn_patterns(course, k=4):
   """The distinct sequences of k consecutive turns along a course's path (-1 right,
   0 straight on, +1 left, from the cross product of successive cell steps)."""
