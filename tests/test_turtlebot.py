@@ -190,6 +190,20 @@ def test_blocks_reached_along_the_course_by_hand():
   assert '| x | 80.0 | 40.0 | 20.0 |' in evaluation.format_reached(reached)
 
 
+def test_painting_a_course_in_one_theme_keeps_its_layout():
+  """Themes do not enter the layout's random walk (experiments/theme_swap.py relies on
+  it): the same cells, and walls covering the same ground, merged into fewer boxes."""
+  from experiments.theme_swap import _inside_walls, one_theme
+  base = arena.COURSES['compound']
+  ref = arena.Course(base, 0)
+  for theme in (0, 1):
+    course = arena.Course(one_theme(base, theme, f'one-theme-{theme}'), 0)
+    np.testing.assert_array_equal(course.cells, ref.cells)
+    assert set(course.regions) == {theme} and set(course.wall_regions) == {theme}
+    assert len(course.walls) < len(ref.walls)
+    assert np.array_equal(_inside_walls(course.walls, 0.02), _inside_walls(ref.walls, 0.02))
+
+
 def _turn_patterns(course, k=4):
   """The distinct sequences of k consecutive turns along a course's path (-1 right,
   0 straight on, +1 left, from the cross product of successive cell steps)."""
