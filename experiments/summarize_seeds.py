@@ -4,7 +4,8 @@ layouts of each run, their mean and spread over runs, and a plot.
 Each run directory is one `reproduce_turtlebot.py --seed K` output (or a copy of its
 `table/` folder's parent): it holds `table/results.json` (the 1,000-episode table on
 the layout the policies trained on) and, if the held-out layouts were evaluated,
-`table/sweep_layouts.json`.
+`table/sweep_layouts.json`. Where the tables record which blocks of the course the
+episodes entered (`reached`), seeds.md also gives their mean over runs.
 
   python experiments/summarize_seeds.py runs/repro_s runs/seed1 runs/seed2 --out docs/results/X
 
@@ -31,9 +32,10 @@ def load_run(run_dir: str) -> dict:
   path = table / 'results.json'
   if not path.exists():
     sys.exit(f'{run_dir}: no table/results.json (run the table stage first)')
-  res = json.loads(path.read_text())['results']
+  record = json.loads(path.read_text())
+  res = record['results']
   out = {'name': str(run_dir), 'train': {p: (r['return_mean'], r['success_rate']) for p, r in res.items()},
-         'heldout': {}}
+         'heldout': {}, 'reached': record.get('reached', {})}
   layouts = table / 'sweep_layouts.json'
   if layouts.exists():
     rows = json.loads(layouts.read_text())
@@ -64,6 +66,21 @@ def summarize(runs: list[dict]) -> dict:
                            'reward_mean': float(vals[:, 0].mean()), 'reward_sd': float(sd[0]),
                            'success_mean': float(vals[:, 1].mean()), 'success_sd': float(sd[1])}
   return summary
+
+
+def summarize_reached(runs: list[dict]) -> dict:
+  """Per policy, the mean over the runs whose table has it of the share of episodes
+  that entered each block of the training layout (`eval-table`'s `reached`)."""
+  policies = list(dict.fromkeys(p for r in runs for p in r.get('reached', {})))
+  out = {}
+  for p in policies:
+    rows = [r['reached'][p] for r in runs if p in r.get('reached', {})]
+    other = next((row for row in rows if list(row) != list(rows[0])), None)
+    if other is not None:
+      sys.exit(f'the runs\' courses have different blocks ({", ".join(rows[0])} against '
+               f'{", ".join(other)}): replicates must share a course')
+    out[p] = {block: float(np.mean([row[block] for row in rows])) for block in rows[0]}
+  return out
 
 
 def format_markdown(summary: dict, names: list[str]) -> str:
@@ -127,8 +144,14 @@ def main(argv=None):
   if len(names) != len(runs):
     sys.exit(f'{len(names)} labels for {len(runs)} runs')
   text = format_markdown(summary, names)
+  reached = summarize_reached(runs)
+  if reached:  # tables written since eval-table records where episodes end
+    from mjxnav import evaluation
+    have = sum(bool(r['reached']) for r in runs)
+    text += (f'\nOn the training layout, the mean over the {have} runs that record it:\n\n'
+             + evaluation.format_reached(reached) + '\n')
   (out / 'seeds.md').write_text(text)
-  (out / 'seeds.json').write_text(json.dumps({'runs': names, **summary}, indent=1))
+  (out / 'seeds.json').write_text(json.dumps({'runs': names, **summary, 'reached': reached}, indent=1))
   plot(summary, str(out / 'seeds.png'))
   print(text)
 

@@ -321,19 +321,27 @@ def test_eval_table_writes_where_episodes_end(monkeypatch, tmp_path):
 def test_replicate_summary_by_hand(tmp_path):
   # Two runs of the table; the second adds a baseline and has held-out layouts.
   from experiments import summarize_seeds
-  def write(name, results, layouts=None):
+  def write(name, results, layouts=None, reached=None):
     t = tmp_path / name / 'table'
     t.mkdir(parents=True)
     (t / 'results.json').write_text(json.dumps({'results': {
-        p: {'return_mean': r, 'success_rate': s} for p, (r, s) in results.items()}}))
+        p: {'return_mean': r, 'success_rate': s} for p, (r, s) in results.items()},
+        **({'reached': reached} if reached else {})}))
     if layouts:
       (t / 'sweep_layouts.json').write_text(json.dumps([
           {'course_seed': c, 'policy': p, 'return_mean': r, 'success_rate': s}
           for c, p, r, s in layouts]))
     return str(tmp_path / name)
-  a = write('a', {'learned': (900.0, 0.3), 'single': (800.0, 0.5)})
+  a = write('a', {'learned': (900.0, 0.3), 'single': (800.0, 0.5)},
+            reached={'learned': {'dark 1': 0.5, 'goal': 0.3}, 'single': {'dark 1': 0.9, 'goal': 0.5}})
   b = write('b', {'learned': (1000.0, 0.5), 'extra': (10.0, 0.0), 'single': (600.0, 0.1)},
-            [(1, 'learned', 1200.0, 0.6), (2, 'learned', 800.0, 0.2)])
+            [(1, 'learned', 1200.0, 0.6), (2, 'learned', 800.0, 0.2)],
+            reached={'learned': {'dark 1': 0.7, 'goal': 0.5}})
+  runs = [summarize_seeds.load_run(a), summarize_seeds.load_run(b)]
+  # Blocks entered: the mean over the runs that have the policy.
+  assert summarize_seeds.summarize_reached(runs) == {
+      'learned': {'dark 1': pytest.approx(0.6), 'goal': pytest.approx(0.4)},
+      'single': {'dark 1': 0.9, 'goal': 0.5}}
   s = summarize_seeds.summarize([summarize_seeds.load_run(a), summarize_seeds.load_run(b)])
   assert list(s['train']) == ['learned', 'extra', 'single']  # the fuller run's order
   learned = s['train']['learned']
