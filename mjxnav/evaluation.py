@@ -135,7 +135,8 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   ends = hasattr(course, 'region_spans')  # courses with blocks along a path
   if ends:
     record['reached'] = reached_blocks(results, course)
-    table += '\n\n' + format_reached(record['reached'])
+    if len(course.region_spans()) > 1:  # with one block it would only repeat success
+      table += '\n\n' + format_reached(record['reached'])
   (out / 'table.md').write_text(header + table + '\n')
   (out / 'results.json').write_text(json.dumps(record, indent=1))
   files = [out / 'table.md', out / 'results.json', write_episodes(results, out / 'episodes.npz')]
