@@ -37,7 +37,7 @@ def main(argv=None):
   from mjxnav import evaluation, hier, viz
   meta = hier.build_meta_env('turtlebot-compound', list(LOW), 1,
                              env_kwargs={'course_seed': args.course_seed})
-  env = meta.env.unwrapped if hasattr(meta.env, 'unwrapped') else meta.env
+  env = meta.env
   selectors = {f'hand over {d:.2f} m early': env.lookahead_selector([0, 1], d)
                for d in args.distances}
   t0 = time.perf_counter()

@@ -100,14 +100,14 @@ def main(argv=None):
       rec = json.loads(path.read_text())
       summary[variant] = {n: {'success': r['success_rate'], 'return': r['return_mean'],
                               **rec['reached'][n]} for n, r in rec['results'].items()}
-  cols = ['return', 'success', 'dark 1', 'brick 2', 'dark 2']
+  cols = ['success', 'dark 1', 'brick 2', 'dark 2']
   lines = ['Blocks named by their place on the compound course (the theme may differ).', '',
            '| course | policy | reward | success | entered block 2 | block 3 | block 4 |',
            '|---|---|---|---|---|---|---|']
   for variant, rows in summary.items():
     for name, row in rows.items():
       lines.append(f'| {variant} | {name} | {row["return"]:.1f} | ' +
-                   ' | '.join(f'{100 * row[c]:.1f}%' for c in cols[1:]) + ' |')
+                   ' | '.join(f'{100 * row[c]:.1f}%' for c in cols) + ' |')
   (Path(args.out) / 'summary.md').write_text('\n'.join(lines) + '\n')
   print('\n'.join(lines))
 

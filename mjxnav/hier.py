@@ -365,7 +365,7 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
     state = meta_env.reset(k_reset)
 
     def body(carry, k):
-      state, done, ret, length, coll, succ, last = carry
+      state, done, ret, length, coll, succ = carry
       k_sel, k_step = jax.random.split(k)
       a = select(which, state.obs, state.info, k_sel)
       state = state.replace(info={**state.info, 'rng': k_step})
@@ -378,16 +378,16 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
       succ = jnp.maximum(succ, alive * nxt.info['success'])
       tr = nxt.info['trace']
       active = jnp.where(tr['alive'] * alive > 0, a, -1)
-      last = jnp.where(alive > 0, a, last)
-      carry = (state2, jnp.maximum(done, nxt.done), ret, length, coll, succ, last)
+      carry = (state2, jnp.maximum(done, nxt.done), ret, length, coll, succ)
       return carry, (tr['xy'], active, tr['region'])
 
     zero = jnp.zeros((), jnp.float32)
     carry, (xy, active, region) = jax.lax.scan(
-        body, (state, zero, zero, zero, zero, zero, jnp.int32(-1)), jax.random.split(k_run, steps))
-    final, _, ret, length, coll, succ, last = carry
-    # Nothing moves after done, so the final inner state is where the episode ended.
-    return (ret, succ, length, coll, *_episode_end(final.pipeline_state), last,
+        body, (state, zero, zero, zero, zero, zero), jax.random.split(k_run, steps))
+    final, _, ret, length, coll, succ = carry
+    # Nothing moves after done: the final state is where the episode ended, and its
+    # `active` the policy of its last meta-step.
+    return (ret, succ, length, coll, *_episode_end(final.pipeline_state), final.info['active'],
             xy.reshape(-1, 2), active.reshape(-1), region.reshape(-1))
 
   combos = [(j,) for j in range(len(names))]
