@@ -11,6 +11,9 @@ On the Turtlebot compound course (as `bench_render.py --scene course:compound`),
   untextured  the same with textures off (flat material colours)
   unlit       textured, with only ambient light (no model lights, no headlight)
   depth       the cast alone (`Renderer.depth`: no surface records, no shading)
+  fused       full, shaded by the fused Pallas kernel (shading='pallas'; also
+              fused_nearest, fused_untextured), each checked against its XLA variant:
+              the share of pixels that differ and the largest difference (of 255)
 
 and, from the compiled executable of `full`, counts the kernels (fusions and other
 top-level instructions of the entry computation) and the bytes each writes per frame:
@@ -32,6 +35,7 @@ import re
 import sys
 
 import jax
+import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import bench_render  # noqa: E402
@@ -87,6 +91,7 @@ def main(argv=None):
   p.add_argument('--repeats', type=int, default=5)
   p.add_argument('--json', default=None)
   p.add_argument('--hlo', default=None, help='write the optimised HLO of `full` here')
+  p.add_argument('--no-fused', action='store_true', help='skip the fused-kernel variants')
   p.add_argument('--baseline', default=None, metavar='MODULE',
                  help='also time the variants of the Renderer in MODULE (e.g. an earlier '
                       'version of mjxnav/renderer.py), prefixed base_, in the same run')
@@ -107,6 +112,13 @@ def main(argv=None):
                            'render'),
         f'{prefix}depth': (base, 'depth'),
     })
+    if not prefix and hasattr(base, 'with_shading') and not args.no_fused:
+      fused = base.with_shading('pallas')
+      variants.update({
+          'fused': (fused, 'render'),
+          'fused_nearest': (fused.replace(texture_filter='nearest'), 'render'),
+          'fused_untextured': (fused.replace(has_textures=False), 'render'),
+      })
   base = variants['full'][0]
   out = {'device': str(jax.devices()[0]), 'jax': jax.__version__,
          'describe': base.describe(), 'results': []}
@@ -114,10 +126,27 @@ def main(argv=None):
   for b in args.num_envs:
     batch = bench_render.batched_data(m, camera, segs, b)
     row = {'num_envs': b}
+    frames = {}
     for name, (r, fn_name) in variants.items():
       fn = jax.jit(jax.vmap(getattr(r, fn_name)))
-      run, comp = bench_render._time(fn, batch, args.repeats)
+      try:
+        run, comp = bench_render._time(fn, batch, args.repeats)
+      except Exception as exc:  # a kernel that does not lower here: say so, go on
+        row[name] = {'error': f'{type(exc).__name__}: {str(exc)[:2000]}'}
+        print(f'envs={b:6d} {name:10s} FAILED {type(exc).__name__}: {str(exc)[:300]}', flush=True)
+        continue
       row[name] = {'fps': b / run, 'ms': 1e3 * run, 'compile_s': comp}
+      if name in ('full', 'nearest', 'untextured') or name.startswith('fused'):
+        frames[name] = np.asarray(fn(batch)[0][:1024]).astype(np.int16)
+      ref = {'fused': 'full', 'fused_nearest': 'nearest',
+             'fused_untextured': 'untextured'}.get(name)
+      if ref in frames and name in frames:
+        diff = np.abs(frames[name] - frames[ref]).max(-1)
+        row[name]['vs_xla'] = {'frames': int(diff.shape[0]),
+                               'pixels_differing': float((diff > 0).mean()),
+                               'pixels_over_2': float((diff > 2).mean()),
+                               'max_diff': int(diff.max())}
+        print(f'  {name} vs {ref}: {row[name]["vs_xla"]}', flush=True)
       if name in ('full', 'base_full'):
         hlo = fn.lower(batch).compile().as_text()
         row[name]['hlo'] = kernel_summary(hlo, b)

@@ -27,6 +27,7 @@ from typing import Any, Callable, Sequence
 import jax
 import jax.numpy as jnp
 
+from mjxnav import renderer_pallas
 from mjxnav._mjx import mjx
 
 
@@ -147,10 +148,19 @@ def bench_render(env, name: str, num_envs: int, repeats: int = 5,
     ray_rate = num_envs / t_m
   per_ray = (lambda r: r / ray_rate) if ray_rate else (lambda r: None)
   rows = [Row('render', name, num_envs, rate, 'frames/s', c_r, per_ray(rate),
-              note=f'{size} rgb' + ('; ratio: / per-pixel mjx.ray' if ray_rate else ''),
+              note=f'{size} rgb, {renderer.shading} shading' +
+              ('; ratio: / per-pixel mjx.ray' if ray_rate else ''),
               peak_mem_mb=peak_memory_mb()),
           Row('depth', name, num_envs, depth_rate, 'frames/s', c_d, per_ray(depth_rate),
               note=f'{size} depth only' + ('; ratio: / per-pixel mjx.ray' if ray_rate else ''))]
+  if jax.default_backend() == 'gpu' and renderer_pallas.unsupported(renderer) is None:
+    # The other shading of the same frames, in the same run (on a CPU the fused kernel
+    # only runs interpreted: not worth timing).
+    other = renderer.with_shading('xla' if renderer.shading == 'pallas' else 'pallas')
+    c_o, t_o, _ = time_fn(jax.jit(jax.vmap(lambda d: other.render(d)[0])), (data,), repeats)
+    rows.append(Row('render', name, num_envs, num_envs / t_o, 'frames/s', c_o,
+                    per_ray(num_envs / t_o), note=f'{size} rgb, {other.shading} shading' +
+                    ('; ratio: / per-pixel mjx.ray' if ray_rate else '')))
   if ray_rate:
     rows.append(Row('mjx.ray', name, num_envs, ray_rate, 'frames/s', c_m,
                     note='per-pixel mjx.ray along the same rays (depth only)'))
@@ -244,13 +254,14 @@ def bench_meta(env_name: str, num_envs: int, n_steps: int = 10, low: Sequence[An
 
 def run(env_names: Sequence[str], num_envs: Sequence[int], sections: Sequence[str],
         json_path: str | None = None, train_overrides: Sequence[str] = (),
-        n_steps: int = 10) -> list[Row]:
-  """All asked-for sections for every env and batch size; prints as it goes."""
+        n_steps: int = 10, env_kwargs: dict | None = None) -> list[Row]:
+  """All asked-for sections for every env and batch size (envs built with the config
+  overrides `env_kwargs`); prints as it goes."""
   from mjxnav import envs
   rows: list[Row] = []
   print(f'device: {device_description()}, jax {jax.__version__}')
   for name in env_names:
-    env = envs.make(name)
+    env = envs.make(name, **(env_kwargs or {}))
     for n in num_envs:
       new: list[Row] = []
       if 'physics' in sections or 'env' in sections:
@@ -260,9 +271,9 @@ def run(env_names: Sequence[str], num_envs: Sequence[int], sections: Sequence[st
         # envs on the compound course): beyond that it is skipped.
         new += bench_render(env, name, n, with_mjx_ray=n <= 8192)
       if 'meta' in sections:
-        new += bench_meta(name, n, n_steps)
+        new += bench_meta(name, n, n_steps, env_kwargs=env_kwargs)
       if 'train' in sections and hasattr(env, 'num_actions'):
-        new += bench_train(name, n, train_overrides)
+        new += bench_train(name, n, train_overrides, env_kwargs=env_kwargs)
       print_table(new)
       rows += new
       if json_path:

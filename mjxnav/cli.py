@@ -270,7 +270,8 @@ def cmd_bench(args):
   if any(n < 1 for n in args.num_envs):
     from mjxnav.errors import ConfigError
     raise ConfigError('--num-envs values must be >= 1')
-  rows = bench.run(args.env, args.num_envs, args.sections, args.json, args.set, args.n_steps)
+  rows = bench.run(args.env, args.num_envs, args.sections, args.json, args.set, args.n_steps,
+                   env_kwargs=_parse_env_overrides(args.env_set))
   print()
   bench.print_table(rows)
 
@@ -442,6 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
   s.add_argument('--set', metavar='KEY=VALUE', action='append', default=[],
                  help='DQNConfig overrides of the train section')
   s.add_argument('--json', help='write the rows as JSON here')
+  _env_options(s)
   s.set_defaults(fn=cmd_bench)
 
   s = sub.add_parser('check-model', help='check that MJX can load and simulate an MJCF file',

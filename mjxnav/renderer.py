@@ -39,12 +39,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjxnav import renderer_pallas
 from mjxnav._mjx import mujoco, mjx
 from mjxnav.errors import ConfigError, ModelError, unknown
 
-__all__ = ['Renderer', 'brick_texture', 'lidar_angles', 'METHODS', 'TEXTURE_FILTERS']
+__all__ = ['Renderer', 'brick_texture', 'lidar_angles', 'METHODS', 'SHADINGS',
+           'TEXTURE_FILTERS']
 
 METHODS = ('auto', 'dense', 'columns')
+SHADINGS = ('xla', 'pallas', 'auto')
 TEXTURE_FILTERS = ('nearest', 'bilinear', 'mipmap')
 
 # mjtGeom values of the geoms we cast against.
@@ -568,6 +571,7 @@ class Renderer:
   background: tuple = flax.struct.field(pytree_node=False, default=(0.0, 0.0, 0.0))
   texture_filter: str = flax.struct.field(pytree_node=False, default='mipmap')
   has_textures: bool = flax.struct.field(pytree_node=False, default=False)
+  shading: str = flax.struct.field(pytree_node=False, default='xla')
 
   # ------------------------------------------------------------------------ build
   @classmethod
@@ -576,7 +580,8 @@ class Renderer:
             headlight: bool = True, fog: tuple[float, float] | None = None,
             background: tuple[float, float, float] | None = None,
             geom_groups: Sequence[int] = (0, 1, 2), texture_filter: str = 'mipmap',
-            max_layers: int = 4, max_mesh_faces: int = 4096) -> 'Renderer':
+            max_layers: int = 4, max_mesh_faces: int = 4096,
+            shading: str = 'xla') -> 'Renderer':
     """Analyses `mj_model` once and returns a Renderer for camera `camera`.
 
     Args:
@@ -598,6 +603,11 @@ class Renderer:
         matching each pixel's footprint; anti-aliased).
       max_layers: most candidate walls per image column in the columns method.
       max_mesh_faces: limit on the mesh triangles cast by brute force.
+      shading: how RGB frames are shaded: 'xla' (jax.numpy), 'pallas' (one fused
+        kernel, `mjxnav.renderer_pallas`: Triton on the GPU, interpreted elsewhere; for
+        the columns method with one wall layer, planes and directional lights) or
+        'auto' ('pallas' where the scene allows it and the default backend is a GPU).
+        Depth, segmentation and LIDAR are the same either way.
 
     Raises:
       ConfigError: bad arguments. UnknownNameError: unknown camera or body names.
@@ -627,6 +637,8 @@ class Renderer:
                         f'{sorted(groups)}')
     if max_layers < 1:
       raise ConfigError(f'renderer: max_layers must be >= 1, got {max_layers}')
+    if shading not in SHADINGS:
+      raise unknown('shading', shading, SHADINGS)
 
     cam = _name_or_id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera, 'camera', m.ncam)
     if hasattr(m, 'cam_projection') and int(m.cam_projection[cam]) != 0:
@@ -816,7 +828,7 @@ class Renderer:
           background = tuple(float(c) for c in _tex_image(m, t).reshape(-1, 3).mean(0))
           break
 
-    return cls(
+    r = cls(
         geom_f=jnp.asarray(geom_f), geom_i=jnp.asarray(geom_i),
         vis_geom=jnp.asarray(np.array(vis, np.int32)), texels=jnp.asarray(texels),
         tex_info=jnp.asarray(tex_info), tex_nlev=jnp.asarray(tex_nlev),
@@ -834,6 +846,21 @@ class Renderer:
         meshes=tuple(meshes), lights=tuple(lights), headlight=hl,
         global_ambient=global_ambient, fog=fog, background=background,
         texture_filter=texture_filter, has_textures=bool(tex_used))
+    return r.with_shading(shading)
+
+  def with_shading(self, shading: str) -> 'Renderer':
+    """This renderer with another `shading` ('xla', 'pallas' or 'auto', see `build`).
+
+    Raises ConfigError for 'pallas' where the scene is outside the fused kernel's scope.
+    """
+    if shading not in SHADINGS:
+      raise unknown('shading', shading, SHADINGS)
+    why = renderer_pallas.unsupported(self)
+    if shading == 'auto':
+      shading = 'pallas' if why is None and jax.default_backend() == 'gpu' else 'xla'
+    if shading == 'pallas' and why is not None:
+      raise ConfigError(f"renderer: shading='pallas' is not available for this scene: {why}")
+    return self.replace(shading=shading)
 
   # --------------------------------------------------------------------- cameras
   def _pixel_tans(self):
@@ -1012,7 +1039,8 @@ class Renderer:
       best_r = jnp.where(better, rr, best_r)
       best_l = jnp.where(better, li, best_l)
       layers.append(dict(j=j, r=r, side=ri >= rzmin, xface=xface, olx=olx[j], oly=oly[j],
-                         hlx=hx, hly=hy, ex=exj, ey=eyj, cz=zc))
+                         hlx=hx, hly=hy, ex=exj, ey=eyj, cz=zc, ri=ri, ro=ro, ok=ok_col,
+                         zlo=zc - size[j, 2] - oz, zhi=zc + size[j, 2] - oz))
     return best_r, best_l, layers
 
   def _wall_records(self, o, k, best_l, layers, table):
@@ -1293,6 +1321,57 @@ class Renderer:
       rec = self._geom_records(o, dirs, t, vi, table, all_vis, mesh_n) if records else None
     return o, dirs, t, rec, fwd
 
+  def _fused_inputs(self, data):
+    """Depth t (P,), column record (len(COL), W) and frame scalars for the fused
+    kernel (`renderer_pallas`), from the same column cast as `_cast_camera`."""
+    o = data.cam_xpos[self.camera_id].astype(jnp.float32)
+    cam_mat = data.cam_xmat[self.camera_id].reshape(3, 3).astype(jnp.float32)
+    xpos = data.geom_xpos.astype(jnp.float32)
+    xmat = data.geom_xmat.astype(jnp.float32)
+    table = self._frame_table(data)
+    hdir, k, dirs, fwd = self._column_rays(cam_mat)
+    rw, _, (L,) = self._columns(o, hdir, k, xpos, xmat)
+    t = (rw * jnp.sqrt(1 + k * k)).reshape(-1)
+    others = [i for i in range(len(self.vis_ids)) if i not in set(self.col_vis)]
+    if others:
+      td, _, _ = self._dense(o, dirs.reshape(-1, 3), xpos, xmat, others)
+      t = jnp.where(td < t, td, t)
+    row = table[jnp.asarray(np.array(self.col_vis, np.int32))[L['j']]]       # (W, C)
+    mode = row[:, _NF + _I_TEXMODE]
+    nside = jnp.where(L['xface'][:, None], -jnp.sign(L['hlx'])[:, None] * L['ex'],
+                      -jnp.sign(L['hly'])[:, None] * L['ey'])               # (W, 3)
+    fields = dict(
+        ok=L['ok'], ri=L['ri'], ro=L['ro'], zlo=L['zlo'], zhi=L['zhi'], olx=L['olx'],
+        oly=L['oly'], hlx=L['hlx'], hly=L['hly'], cz=L['cz'], xface=L['xface'],
+        nsx=nside[:, 0], nsy=nside[:, 1], nsz=nside[:, 2], hx=hdir[:, 0], hy=hdir[:, 1],
+        r=row[:, _F_RGBA], g=row[:, _F_RGBA + 1], b=row[:, _F_RGBA + 2],
+        emis=row[:, _F_EMISSION],
+        tex=jnp.where(mode == _TEX_NONE, -1.0, row[:, _NF + _I_TEX]),
+        sx=row[:, _F_SIZE], sy=row[:, _F_SIZE + 1], sz=row[:, _F_SIZE + 2],
+        rep0=row[:, _F_REP], rep1=row[:, _F_REP + 1], uni=row[:, _F_UNIFORM])
+    width = self.width
+    col = jnp.stack([jnp.broadcast_to(jnp.asarray(fields[n], jnp.float32), (width,))
+                     for n in renderer_pallas.COL])
+    env = [o, fwd]
+    for typ, body, lpos, ldir, *_ in self.lights:
+      bmat = data.xmat[body].reshape(3, 3).astype(jnp.float32)
+      env.append(_normalize(_to_world(bmat, jnp.asarray(ldir, jnp.float32))))
+    for i in others:
+      pr = table[i]
+      mode = pr[_NF + _I_TEXMODE]
+      plane = dict(r=pr[_F_RGBA], g=pr[_F_RGBA + 1], b=pr[_F_RGBA + 2],
+                   emis=pr[_F_EMISSION], tex=jnp.where(mode == _TEX_NONE, -1.0, pr[_NF + _I_TEX]),
+                   a0=pr[_F_PLANAR], b0=pr[_F_PLANAR + 1], a1=pr[_F_PLANAR + 2],
+                   b1=pr[_F_PLANAR + 3], size0=pr[_F_SIZE], size1=pr[_F_SIZE + 1])
+      pos, mat = pr[_NF + _NI:_NF + _NI + 3], pr[_NF + _NI + 3:]
+      for n in renderer_pallas.PLANE:
+        if n[0] == 'p' and len(n) == 2:
+          plane[n] = pos['xyz'.index(n[1])]
+        elif n[0] == 'm':
+          plane[n] = mat[3 * int(n[1]) + int(n[2])]
+      env.append(jnp.stack([jnp.asarray(plane[n], jnp.float32) for n in renderer_pallas.PLANE]))
+    return t, col, jnp.concatenate(env)
+
   def render(self, data: mjx.Data, segmentation: bool = False):
     """Renders the camera's view of one `mjx.Data` (vmap for a batch).
 
@@ -1306,9 +1385,12 @@ class Renderer:
         nothing is hit.
       geom_id (only if segmentation): int32 (H, W), model geom id, -1 where none.
     """
+    hw = (self.height, self.width)
+    if self.shading == 'pallas' and not segmentation:
+      t, col, env = self._fused_inputs(data)
+      return renderer_pallas.shade(self, col, env), t.reshape(hw)
     o, dirs, t, rec, fwd = self._cast_camera(data)
     colour = self._shade(data, o, dirs, t, rec, fwd)
-    hw = (self.height, self.width)
     rgb = jnp.round(colour * 255.0).astype(jnp.uint8).reshape(hw + (3,))
     depth = t.reshape(hw).astype(jnp.float32)
     if segmentation:

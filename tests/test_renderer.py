@@ -354,6 +354,90 @@ def test_bad_arguments_raise_named_errors(walls):
     walls[3].lidar(walls[2], 'nosite')
 
 
+
+# ------------------------------------------------------------ fused Pallas shading
+def fused_scene_xml(seed, fog=False, headlight=True, second_plane=False):
+  """Walls of one height (half of them textured), a textured floor, an optional tilted
+  plane, one directional light: the scope of the fused shading kernel."""
+  rng = np.random.default_rng(seed)
+  walls = []
+  for i in range(10):
+    a, r = rng.uniform(0, 2 * np.pi), rng.uniform(0.5, 1.6)
+    look = 'material="tiles"' if i % 2 else 'rgba=".2 .25 .3 1"'
+    walls.append(f'<geom name="w{i}" type="box" size="{rng.uniform(.2, .8):.3f} .04 .3" '
+                 f'pos="{r * np.cos(a):.3f} {r * np.sin(a):.3f} .3" '
+                 f'euler="0 0 {rng.uniform(0, 180):.1f}" {look}/>')
+  plane2 = ('<geom name="ramp" type="plane" size="1 1 .1" pos="1.2 0 .4" euler="0 -60 0" '
+            'material="floor"/>' if second_plane else '')
+  return f'''<mujoco><default><geom contype="0" conaffinity="0"/></default>
+  <visual><headlight active="{int(headlight)}"/>{'<map fogstart="1" fogend="3"/>' if fog else ''}</visual>
+  <asset><texture name="tiles" type="2d" builtin="checker" rgb1=".9 .8 .7" rgb2=".5 .3 .2"
+           width="32" height="32"/>
+    <texture name="floor" type="2d" builtin="checker" rgb1=".6 .2 .6" rgb2=".3 .1 .3"
+           width="64" height="64"/>
+    <material name="tiles" texture="tiles" texrepeat="6 6" texuniform="true"/>
+    <material name="floor" texture="floor" texrepeat="12 12"/></asset>
+  <worldbody><light pos="0 0 4" dir=".2 .1 -1" directional="true"/>
+    <geom name="floor" type="plane" size="4 4 .1" material="floor"/>
+    {plane2}{"".join(walls)}
+    <body name="robot" pos="0 0 .05"><freejoint/>
+      <geom name="base" type="box" size=".09 .07 .05" rgba=".1 .1 .1 1"/>
+      <camera name="cam" pos="0 0 .1" xyaxes="0 -1 0 0 0 1" fovy="60"/></body>
+  </worldbody></mujoco>'''
+
+
+def posed_batch(m, poses):
+  """mjx.Data (batched) with the robot's free joint at each (x, y, yaw)."""
+  frames = []
+  for x, y, yaw in poses:
+    d = mujoco.MjData(m)
+    d.qpos[:7] = [x, y, 0.05, math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)]
+    mujoco.mj_forward(m, d)
+    frames.append(mjx.put_data(m, d))
+  return jax.tree.map(lambda *a: jnp.stack(a), *frames)
+
+
+@pytest.mark.parametrize('variant', ['mipmap', 'nearest', 'untextured', 'fog+2 planes+no headlight'])
+def test_fused_shading_equals_the_xla_frames(variant):
+  """The fused kernel (interpreted off the GPU) reproduces the XLA path's frames and
+  depth exactly: it follows the same float32 arithmetic step by step."""
+  odd = variant.startswith('fog')
+  m = mujoco.MjModel.from_xml_string(fused_scene_xml(3, fog=odd, headlight=not odd,
+                                                      second_plane=odd))
+  h = 40 if odd else 48       # 40 rows: not a multiple of the kernel's 16-row blocks
+  kw = dict(fog=(1.0, 3.0)) if odd else {}
+  xla = Renderer.build(m, 'cam', 64, h, method='columns', exclude_bodies=('robot',), **kw)
+  if variant == 'nearest':
+    xla = xla.replace(texture_filter='nearest')
+  if variant == 'untextured':
+    xla = xla.replace(has_textures=False)
+  fused = xla.with_shading('pallas')
+  assert fused.shading == 'pallas' and xla.shading == 'xla'
+  rng = np.random.default_rng(0)
+  poses = np.c_[rng.uniform(-.4, .4, (6, 2)), rng.uniform(-np.pi, np.pi, 6)]
+  batch = posed_batch(m, poses)
+  rgb_x, depth_x = jax.jit(jax.vmap(xla.render))(batch)
+  rgb_f, depth_f = jax.jit(jax.vmap(fused.render))(batch)
+  assert rgb_f.dtype == jnp.uint8 and rgb_f.shape == rgb_x.shape == (6, h, 64, 3)
+  rgb_x = np.asarray(rgb_x)
+  assert len(np.unique(rgb_x.reshape(-1, 3), axis=0)) > 12       # a scene with content
+  np.testing.assert_array_equal(np.asarray(rgb_f), rgb_x)
+  np.testing.assert_array_equal(np.asarray(depth_f), np.asarray(depth_x))
+
+
+def test_fused_shading_scope_and_auto(walls):
+  m = walls[0]
+  # Two wall heights (two candidate layers) and a sphere: outside the kernel's scope.
+  with pytest.raises(ConfigError, match='layers'):
+    Renderer.build(m, 'cam', 64, 48, exclude_bodies=('robot',), shading='pallas')
+  with pytest.raises(UnknownNameError, match='shading'):
+    Renderer.build(m, 'cam', 64, 48, shading='triton')
+  # 'auto' takes the kernel only on a GPU, and never where it does not apply.
+  assert Renderer.build(m, 'cam', 64, 48, shading='auto').shading == 'xla'
+  m2 = mujoco.MjModel.from_xml_string(fused_scene_xml(3))
+  auto = Renderer.build(m2, 'cam', 64, 48, exclude_bodies=('robot',), shading='auto')
+  assert auto.shading == ('pallas' if jax.default_backend() == 'gpu' else 'xla')
+
 # --------------------------------------------------------------- height fields
 def raymarch_hfield(origin, dirs, hdata, size, pos, rot, step=2e-3, t_max=8.0):
   """First entry into MuJoCo's height-field solid by stepping + bisection (numpy).

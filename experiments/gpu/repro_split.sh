@@ -12,6 +12,7 @@
 #   part diag: renderer variants and kernels, training f32 vs bf16 -> $OUT/diag.tgz
 #   part perf: the renderer against its previous version, the benchmark, training at
 #              2k vs 8k envs -> $OUT/perf.tgz
+#   part fused: the fused Pallas shading kernel against the XLA shading -> $OUT/fused.tgz
 source experiments/gpu/session1.sh none
 R=${R:-runs/repro}
 mkdir -p $R
@@ -99,6 +100,23 @@ case ${1:?part} in
          --set compute_dtype=$dt --json $D/bench_train_$dt.json 2>&1 | tail -4
      done
      gzip $D/render_hlo.txt; tar czf $OUT/diag.tgz -C /tmp diag ;;
+  fused) # the fused Pallas shading kernel (mjxnav/renderer_pallas.py): its tests on the
+     # GPU, the renderer's variants with and without it (and whether the frames agree),
+     # the benchmark with the env's camera shaded by it (rows for both shadings), and
+     # training at 8,192 envs with each shading -> $OUT/fused.tgz
+     D=/tmp/fused; mkdir -p $D
+     JAX_PLATFORMS=cuda timeout ${TEST_S:-150} python3 -m pytest -x -q -p no:cacheprovider \
+       tests/test_renderer.py -k "fused or columns" 2>&1 | tail -4 | tee $D/tests.txt
+     timeout ${PROF_S:-200} python3 experiments/render_profile.py --num-envs ${PROF_ENVS:-2048 8192 16384 32768} \
+       --repeats 10 --json $D/render_profile.json 2>&1 | grep -v "kB/frame" | tail -60
+     timeout ${BENCH_S:-200} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
+       --sections physics env render --env-set render_shading=pallas --json $D/bench_render.json 2>&1 | tail -12
+     [[ ${TRAIN:-1} == 0 ]] || for sh in pallas xla; do
+       timeout ${TRAIN_S:-90} python3 -m mjxnav.cli bench --env turtlebot-env1 --num-envs 8192 \
+         --sections train --set batch_size=2048 --set updates_per_iteration=4 \
+         --env-set render_shading=$sh --json $D/bench_train_$sh.json 2>&1 | tail -3
+     done
+     tar czf $OUT/fused.tgz -C /tmp fused ;;
   perf) # the renderer's variants (and, if an earlier renderer.py was copied to
      # experiments/_baseline_renderer.py for the call, that version's in the same run),
      # the benchmark's physics/env/render sections, and (unless TRAIN=0) training at

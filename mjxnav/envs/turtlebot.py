@@ -87,6 +87,7 @@ class TurtlebotConfig:
   start_jitter_yaw: float = 0.2  # rad, uniform
   episode_length: int = 0  # 0: the course's default (EPISODE_LENGTHS)
   render_method: str = 'auto'
+  render_shading: str = 'xla'  # Renderer.build's shading: 'xla', 'pallas' or 'auto'
 
   def validate(self) -> 'TurtlebotConfig':
     if self.course not in arena.COURSES:
@@ -164,7 +165,8 @@ class TurtlebotEnv(base.MjxEnv):
     if c.obs in ('rgb', 'gray'):
       from mjxnav.renderer import Renderer
       self._renderer = Renderer.build(mj_model, 'front', c.width, c.height,
-                                      method=c.render_method, exclude_bodies=('base',))
+                                      method=c.render_method, exclude_bodies=('base',),
+                                      shading=c.render_shading)
     elif c.obs == 'lidar':
       from mjxnav.renderer import Renderer
       self._renderer = Renderer.build(mj_model, 'front', 8, 6, method=c.render_method,

@@ -1,0 +1,279 @@
+"""The columns method's shading as one fused Pallas kernel (`Renderer(shading='pallas')`).
+
+XLA splits the per-pixel chain of `Renderer.render` (wall or floor hit, texture
+coordinates, mip level, texel gathers, lighting) into some 30 kernels that pass
+~270 kB of intermediates per 64x48 frame through device memory, 30x the frame itself
+(docs/PERFORMANCE.md). Here one kernel does that chain per pixel, in registers, from
+what the column cast leaves: one record per image column (the wall it meets, as the
+XLA path's `_columns` finds it) and a few per-frame scalars (the camera, the floor
+planes, the lights). It writes only the packed RGB frame.
+
+Scope (checked by `unsupported`): the columns method with one candidate wall layer,
+other visible geoms all planes, directional lights (plus the headlight). Anything else
+keeps the XLA path. The kernel follows the XLA path's arithmetic step by step; images
+agree to a level or two of 255 except where a pixel's float rounding tips it across an
+edge (tests/test_renderer.py).
+
+Lowers with Triton on the GPU; elsewhere it runs in Pallas's interpreter (slow: for
+tests, not for use).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.experimental import pallas as pl
+
+__all__ = ['COL', 'PLANE', 'ENV_BASE', 'unsupported', 'shade']
+
+# Per-column record (rows of the (len(COL), W) column input).
+COL = {n: i for i, n in enumerate((
+    'ok', 'ri', 'ro', 'zlo', 'zhi', 'olx', 'oly', 'hlx', 'hly', 'cz', 'xface',
+    'nsx', 'nsy', 'nsz', 'hx', 'hy',
+    'r', 'g', 'b', 'emis', 'tex', 'sx', 'sy', 'sz', 'rep0', 'rep1', 'uni'))}
+# Per-frame scalars: the camera origin and forward (3 + 3), each directional light's
+# world direction (3 each), then per plane these fields.
+PLANE = {n: i for i, n in enumerate((
+    'px', 'py', 'pz', 'm00', 'm01', 'm02', 'm10', 'm11', 'm12', 'm20', 'm21', 'm22',
+    'r', 'g', 'b', 'emis', 'tex', 'a0', 'b0', 'a1', 'b1', 'size0', 'size1'))}
+ENV_BASE = 6
+# Rows of one kernel program (a block of ROWS x W pixels; Triton needs a power of 2).
+ROWS = 16
+# mjtGeom / texture-mode / light-type values (as in renderer.py).
+_PLANE_TYPE, _DIRECTIONAL = 0, 1
+
+
+def unsupported(r) -> str | None:
+  """Why Renderer `r` cannot use the fused kernel, or None if it can."""
+  if r.method != 'columns':
+    return f"method is {r.method!r}, the kernel needs 'columns'"
+  layers = r.col_classes[1] if r.col_classes[0] == 'nearest' else len(r.col_classes)
+  if layers != 1:
+    return f'{layers} candidate wall layers per pixel, the kernel handles 1'
+  col = set(r.col_vis)
+  others = [r.vis_types[i] for i in range(len(r.vis_ids)) if i not in col]
+  if any(t != _PLANE_TYPE for t in others):
+    return 'visible geoms other than wall boxes and planes'
+  if any(light[0] != _DIRECTIONAL for light in r.lights):
+    return 'spot or point lights (the kernel shades directional lights and the headlight)'
+  w = r.width
+  if w & (w - 1):
+    return f'image width {w} is not a power of 2 (Triton blocks)'
+  return None
+
+
+def _safe(x):
+  return jnp.where(jnp.abs(x) < 1e-20, jnp.where(x < 0, -1e-20, 1e-20), x)
+
+
+def _rint(x):
+  """Round half to even, as jnp.round (which has no Triton lowering)."""
+  r = jnp.floor(x + 0.5)
+  tie = (r - x) == 0.5
+  odd = (r - 2.0 * jnp.floor(r * 0.5)) != 0
+  return jnp.where(tie & odd, r - 1.0, r)
+
+
+def _lerp_packed(a, b, w):
+  rb, g = jnp.uint32(0xFF00FF), jnp.uint32(0x00FF00)
+  v = jnp.uint32(256) - w
+  out_rb = (((a & rb) * v + (b & rb) * w) >> 8) & rb
+  out_g = (((a & g) * v + (b & g) * w) >> 8) & g
+  return out_rb | out_g
+
+
+def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, *, r,
+            n_planes, n_levels):
+  """One block of ROWS x W pixels of one frame (see `shade` for the inputs)."""
+  f32 = jnp.float32
+  c = lambda name: col_ref[COL[name]][None, :]                # (1, W)
+  e = lambda i: env_ref[i]                                     # scalar
+  k, ik, scale, sq = pix_ref[0], pix_ref[1], pix_ref[2], pix_ref[3]   # (ROWS, W)
+
+  # The wall of each column, hit from this pixel's elevation (Renderer._columns).
+  rz1, rz2 = c('zlo') * ik, c('zhi') * ik
+  rzmin = jnp.minimum(rz1, rz2)
+  ri, ro = c('ri'), c('ro')
+  ent = jnp.maximum(ri, rzmin)
+  ext = jnp.minimum(ro, jnp.maximum(rz1, rz2))
+  ok = (c('ok') > 0.5) & (ent <= ext) & (ext >= 0)
+  rw = jnp.where(ent >= 0, ent, ext)
+  t_wall = jnp.where(ok, rw, jnp.inf) * sq
+  dx, dy, dz = c('hx') * scale, c('hy') * scale, k * scale     # the pixel's unit ray
+
+  # Its surface record (Renderer._wall_records, _material with box faces).
+  xl = c('olx') + rw * c('hlx')
+  yl = c('oly') + rw * c('hly')
+  zl = e(2) + k * rw - c('cz')
+  side = ri >= rzmin
+  xface = c('xface') > 0.5
+  ax = jnp.where(side, jnp.where(xface, 0, 1), 2)
+  nx = jnp.where(side, c('nsx'), 0.0)
+  ny = jnp.where(side, c('nsy'), 0.0)
+  nz = jnp.where(side, c('nsz'), -jnp.sign(k))
+  sx, sy, sz = c('sx'), c('sy'), c('sz')
+  cu = jnp.where(ax == 0, yl, xl)
+  su = jnp.where(ax == 0, sy, sx)
+  cv = jnp.where(ax == 2, yl, zl)
+  sv = jnp.where(ax == 2, sy, sz)
+  uni = c('uni') > 0.5
+  ku = jnp.where(uni, 1.0, 1.0 / jnp.maximum(su, 1e-9)) * c('rep0') / 2
+  kv = jnp.where(uni, 1.0, 1.0 / jnp.maximum(sv, 1e-9)) * c('rep1') / 2
+  s_tex, t_tex = ku * (cu + su), kv * (sv - cv)
+  base_r, base_g, base_b = c('r'), c('g'), c('b')
+  emis, tex = c('emis'), c('tex')
+  t = t_wall
+
+  # Planes (Renderer._dense, then _geom_records): the nearest, if nearer than the wall.
+  ox, oy, oz = e(0), e(1), e(2)
+  tp_best = jnp.full(k.shape, jnp.inf, f32)
+  rec = None
+  base = ENV_BASE + 3 * len(r.lights)
+  for p in range(n_planes):
+    q = lambda name: e(base + p * len(PLANE) + PLANE[name])
+    m = [[q(f'm{i}{j}') for j in range(3)] for i in range(3)]
+    rx, ry, rz = ox - q('px'), oy - q('py'), oz - q('pz')
+    olz = rx * m[0][2] + ry * m[1][2] + rz * m[2][2]
+    ol0 = rx * m[0][0] + ry * m[1][0] + rz * m[2][0]
+    ol1 = rx * m[0][1] + ry * m[1][1] + rz * m[2][1]
+    dl0 = dx * m[0][0] + dy * m[1][0] + dz * m[2][0]
+    dl1 = dx * m[0][1] + dy * m[1][1] + dz * m[2][1]
+    dl2 = dx * m[0][2] + dy * m[1][2] + dz * m[2][2]
+    tp = -olz / _safe(dl2)
+    p0, p1 = ol0 + tp * dl0, ol1 + tp * dl1
+    okp = (dl2 < -1e-15) & (tp >= 0)
+    okp &= (q('size0') <= 0) | (jnp.abs(p0) <= q('size0'))
+    okp &= (q('size1') <= 0) | (jnp.abs(p1) <= q('size1'))
+    tp = jnp.where(okp, tp, jnp.inf)
+    better = tp < tp_best
+    tp_best = jnp.where(better, tp, tp_best)
+    # Record from the world hit point, as _geom_records computes it.
+    tt = jnp.where(jnp.isfinite(tp), tp, 0.0)
+    wx, wy, wz = ox + tt * dx - q('px'), oy + tt * dy - q('py'), oz + tt * dz - q('pz')
+    pl0 = wx * m[0][0] + wy * m[1][0] + wz * m[2][0]
+    pl1 = wx * m[0][1] + wy * m[1][1] + wz * m[2][1]
+    prec = dict(nx=m[0][2], ny=m[1][2], nz=m[2][2], r=q('r'), g=q('g'), b=q('b'),
+                emis=q('emis'), tex=q('tex'), s=q('a0') * pl0 + q('b0'),
+                t=q('a1') * pl1 + q('b1'), ku=jnp.abs(q('a0')), kv=jnp.abs(q('a1')))
+    rec = prec if rec is None else {kk: jnp.where(better, prec[kk], rec[kk]) for kk in rec}
+  if rec is not None:
+    closer = tp_best < t
+    t = jnp.where(closer, tp_best, t)
+    sel = lambda kk, wall: jnp.where(closer, rec[kk], wall)
+    nx, ny, nz = sel('nx', nx), sel('ny', ny), sel('nz', nz)
+    base_r, base_g, base_b = sel('r', base_r), sel('g', base_g), sel('b', base_b)
+    emis, tex = sel('emis', emis), sel('tex', tex)
+    s_tex, t_tex, ku, kv = sel('s', s_tex), sel('t', t_tex), sel('ku', ku), sel('kv', kv)
+
+  # Shading (Renderer._shade).
+  hit = jnp.isfinite(t)
+  tt = jnp.where(hit, t, 0.0)
+  flip = (nx * dx + ny * dy + nz * dz) > 0
+  nx, ny, nz = jnp.where(flip, -nx, nx), jnp.where(flip, -ny, ny), jnp.where(flip, -nz, nz)
+  if r.has_textures:
+    texi = tex.astype(jnp.int32)
+    ti = jnp.maximum(texi, 0)
+    row0 = ti * (n_levels * 3)
+    w0 = info_ref[row0 + 1].astype(f32)
+    h0 = info_ref[row0 + 2].astype(f32)
+    dens = jnp.maximum(ku * w0, kv * h0)
+    cos = jnp.maximum(-(nx * dx + ny * dy + nz * dz), 0.25)
+    footprint = tt * (2 * r.tan_half_fovy / r.height) / cos
+    lod = jnp.log2(jnp.maximum(footprint * dens, 1e-6))
+    if r.texture_filter == 'mipmap':
+      top = nlev_ref[ti] - 1
+      level = jnp.clip(jnp.floor(lod + 0.5), 0, top.astype(f32)).astype(jnp.int32)
+    else:
+      level = jnp.zeros_like(ti)
+    row = row0 + level * 3
+    off, w, h = info_ref[row], info_ref[row + 1], info_ref[row + 2]
+    wf, hf = w.astype(f32), h.astype(f32)
+    s_tex = s_tex - jnp.floor(s_tex)
+    t_tex = t_tex - jnp.floor(t_tex)
+    if r.texture_filter == 'nearest':
+      cc = jnp.clip((s_tex * wf).astype(jnp.int32), 0, w - 1)
+      rr = jnp.clip((t_tex * hf).astype(jnp.int32), 0, h - 1)
+      texel = texels_ref[(off + rr * w + cc) * 4]
+    else:
+      x = s_tex * wf - 0.5
+      y = t_tex * hf - 0.5
+      x0, y0 = jnp.floor(x), jnp.floor(y)
+      c0, r0 = x0.astype(jnp.int32), y0.astype(jnp.int32)
+      c0 = jnp.where(c0 < 0, c0 + w, c0)
+      r0 = jnp.where(r0 < 0, r0 + h, r0)
+      wx = _rint((x - x0) * 256).astype(jnp.int32).astype(jnp.uint32)
+      wy = _rint((y - y0) * 256).astype(jnp.int32).astype(jnp.uint32)
+      i4 = (off + r0 * w + c0) * 4
+      topv = _lerp_packed(texels_ref[i4], texels_ref[i4 + 1], wx)
+      botv = _lerp_packed(texels_ref[i4 + 2], texels_ref[i4 + 3], wx)
+      texel = _lerp_packed(topv, botv, wy)
+    ch = lambda sh: ((texel >> sh) & jnp.uint32(255)).astype(jnp.int32).astype(f32) * (1.0 / 255.0)
+    has = texi >= 0
+    base_r = jnp.where(has, base_r * ch(16), base_r)
+    base_g = jnp.where(has, base_g * ch(8), base_g)
+    base_b = jnp.where(has, base_b * ch(0), base_b)
+
+  light = [emis + r.global_ambient] * 3
+  if r.headlight is not None:
+    amb, dif = r.headlight
+    ndl = jnp.maximum(-(nx * e(3) + ny * e(4) + nz * e(5)), 0.0)
+    light = [light[i] + amb[i] + dif[i] * ndl for i in range(3)]
+  for li, light_cfg in enumerate(r.lights):
+    amb, dif = light_cfg[4], light_cfg[5]
+    lx, ly, lz = (e(ENV_BASE + 3 * li + i) for i in range(3))
+    ndl = jnp.maximum(-(nx * lx + ny * ly + nz * lz), 0.0)
+    light = [light[i] + amb[i] + dif[i] * ndl for i in range(3)]
+  out = jnp.zeros(k.shape, jnp.uint32)
+  for i, (b_i, sh) in enumerate(((base_r, 0), (base_g, 8), (base_b, 16))):
+    colour = jnp.clip(b_i * light[i], 0.0, 1.0)
+    bg = r.background[i]
+    if r.fog is not None:
+      f0, f1 = r.fog
+      a = jnp.clip((tt - f0) / (f1 - f0), 0.0, 1.0)
+      colour = colour * (1 - a) + bg * a
+    colour = jnp.where(hit, colour, bg)
+    v = _rint(colour * 255.0).astype(jnp.int32).astype(jnp.uint32)
+    out = out | (v << sh)
+  out_ref[...] = out
+
+
+def pixel_tables(r) -> np.ndarray:
+  """Per-pixel constants (4, H', W) float32 of the levelled camera: the slope k, 1/k,
+  1/sqrt(1 + k^2) and sqrt(1 + k^2); H' = H rounded up to a multiple of ROWS."""
+  xs, ys = r._pixel_tans()
+  norm = np.sqrt(1 + xs.astype(np.float64) ** 2).astype(np.float32)
+  k = (ys[:, None] / norm[None, :]).astype(np.float32)
+  hp = -(-r.height // ROWS) * ROWS
+  k = np.concatenate([k, np.repeat(k[-1:], hp - r.height, 0)], 0)
+  kk = jnp.asarray(k)
+  # The same float32 ops as the XLA path (constant-folded there).
+  ksafe = jnp.where(jnp.abs(kk) < 1e-20, jnp.where(kk < 0, -1e-20, 1e-20), kk)
+  return jnp.stack([kk, 1.0 / ksafe, 1.0 / jnp.sqrt(1 + kk * kk), jnp.sqrt(1 + kk * kk)])
+
+
+def shade(r, col, env, interpret: bool | None = None):
+  """RGB (H, W, 3) uint8 of one frame from its column record col (len(COL), W) and
+  scalars env (see ENV_BASE, PLANE), float32. vmap it for a batch."""
+  n_planes = (env.shape[0] - ENV_BASE - 3 * len(r.lights)) // len(PLANE)
+  if interpret is None:
+    interpret = jax.default_backend() != 'gpu'
+  pix = pixel_tables(r)
+  hp, w = pix.shape[1], r.width
+  n_levels = int(r.tex_info.shape[1])
+  kernel = lambda *refs: _kernel(*refs, r=r, n_planes=n_planes, n_levels=n_levels)
+  full = lambda a: pl.BlockSpec(a.shape, lambda i: (0,) * a.ndim)
+  texels = r.texels.reshape(-1)
+  info = r.tex_info.reshape(-1)
+  packed = pl.pallas_call(
+      kernel,
+      out_shape=jax.ShapeDtypeStruct((hp, w), jnp.uint32),
+      grid=(hp // ROWS,),
+      in_specs=[full(col), full(env), pl.BlockSpec((4, ROWS, w), lambda i: (0, i, 0)),
+                full(texels), full(info), full(r.tex_nlev)],
+      out_specs=pl.BlockSpec((ROWS, w), lambda i: (i, 0)),
+      interpret=interpret,
+  )(col, env, pix, texels, info, r.tex_nlev)
+  rgba = jax.lax.bitcast_convert_type(packed[:r.height], jnp.uint8)   # little-endian
+  return rgba[..., :3]
+
