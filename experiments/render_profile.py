@@ -39,6 +39,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import bench_render  # noqa: E402
+from mjxnav import renderer_pallas  # noqa: E402
 from mjxnav.renderer import Renderer  # noqa: E402
 
 _BYTES = {'pred': 1, 's8': 1, 'u8': 1, 's16': 2, 'u16': 2, 'f16': 2, 'bf16': 2,
@@ -119,6 +120,10 @@ def main(argv=None):
           'fused_nearest': (fused.replace(texture_filter='nearest'), 'render'),
           'fused_untextured': (fused.replace(has_textures=False), 'render'),
       })
+      # Other block sizes of the kernel (rows of the image per program).
+      for rows in (8, 32):
+        variants[f'fused_rows{rows}'] = (fused, lambda d, f=fused, rows=rows: (
+            renderer_pallas.shade(f, *f._fused_inputs(d)[1:], rows=rows),))
   base = variants['full'][0]
   out = {'device': str(jax.devices()[0]), 'jax': jax.__version__,
          'describe': base.describe(), 'results': []}
@@ -128,7 +133,7 @@ def main(argv=None):
     row = {'num_envs': b}
     frames = {}
     for name, (r, fn_name) in variants.items():
-      fn = jax.jit(jax.vmap(getattr(r, fn_name)))
+      fn = jax.jit(jax.vmap(getattr(r, fn_name) if isinstance(fn_name, str) else fn_name))
       try:
         run, comp = bench_render._time(fn, batch, args.repeats)
       except Exception as exc:  # a kernel that does not lower here: say so, go on
@@ -138,8 +143,8 @@ def main(argv=None):
       row[name] = {'fps': b / run, 'ms': 1e3 * run, 'compile_s': comp}
       if name in ('full', 'nearest', 'untextured') or name.startswith('fused'):
         frames[name] = np.asarray(fn(batch)[0][:1024]).astype(np.int16)
-      ref = {'fused': 'full', 'fused_nearest': 'nearest',
-             'fused_untextured': 'untextured'}.get(name)
+      ref = {'fused_nearest': 'nearest', 'fused_untextured': 'untextured'}.get(
+          name, 'full' if name.startswith('fused') else None)
       if ref in frames and name in frames:
         diff = np.abs(frames[name] - frames[ref]).max(-1)
         row[name]['vs_xla'] = {'frames': int(diff.shape[0]),

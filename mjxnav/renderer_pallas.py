@@ -85,7 +85,7 @@ def _lerp_packed(a, b, w):
 
 def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, *, r,
             n_planes, n_levels):
-  """One block of ROWS x W pixels of one frame (see `shade` for the inputs)."""
+  """One block of rows x W pixels of one frame (see `shade` for the inputs)."""
   f32 = jnp.float32
   c = lambda name: col_ref[COL[name]][None, :]                # (1, W)
   e = lambda i: env_ref[i]                                     # scalar
@@ -238,13 +238,13 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
   out_ref[...] = out
 
 
-def pixel_tables(r) -> np.ndarray:
+def pixel_tables(r, rows: int = ROWS) -> jax.Array:
   """Per-pixel constants (4, H', W) float32 of the levelled camera: the slope k, 1/k,
-  1/sqrt(1 + k^2) and sqrt(1 + k^2); H' = H rounded up to a multiple of ROWS."""
+  1/sqrt(1 + k^2) and sqrt(1 + k^2); H' = H rounded up to a multiple of `rows`."""
   xs, ys = r._pixel_tans()
   norm = np.sqrt(1 + xs.astype(np.float64) ** 2).astype(np.float32)
   k = (ys[:, None] / norm[None, :]).astype(np.float32)
-  hp = -(-r.height // ROWS) * ROWS
+  hp = -(-r.height // rows) * rows
   k = np.concatenate([k, np.repeat(k[-1:], hp - r.height, 0)], 0)
   kk = jnp.asarray(k)
   # The same float32 ops as the XLA path (constant-folded there).
@@ -252,13 +252,14 @@ def pixel_tables(r) -> np.ndarray:
   return jnp.stack([kk, 1.0 / ksafe, 1.0 / jnp.sqrt(1 + kk * kk), jnp.sqrt(1 + kk * kk)])
 
 
-def shade(r, col, env, interpret: bool | None = None):
+def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS):
   """RGB (H, W, 3) uint8 of one frame from its column record col (len(COL), W) and
-  scalars env (see ENV_BASE, PLANE), float32. vmap it for a batch."""
+  scalars env (see ENV_BASE, PLANE), float32. vmap it for a batch. `rows`: image rows
+  per kernel program (rows x W must be a power of 2)."""
   n_planes = (env.shape[0] - ENV_BASE - 3 * len(r.lights)) // len(PLANE)
   if interpret is None:
     interpret = jax.default_backend() != 'gpu'
-  pix = pixel_tables(r)
+  pix = pixel_tables(r, rows)
   hp, w = pix.shape[1], r.width
   n_levels = int(r.tex_info.shape[1])
   kernel = lambda *refs: _kernel(*refs, r=r, n_planes=n_planes, n_levels=n_levels)
@@ -268,10 +269,10 @@ def shade(r, col, env, interpret: bool | None = None):
   packed = pl.pallas_call(
       kernel,
       out_shape=jax.ShapeDtypeStruct((hp, w), jnp.uint32),
-      grid=(hp // ROWS,),
-      in_specs=[full(col), full(env), pl.BlockSpec((4, ROWS, w), lambda i: (0, i, 0)),
+      grid=(hp // rows,),
+      in_specs=[full(col), full(env), pl.BlockSpec((4, rows, w), lambda i: (0, i, 0)),
                 full(texels), full(info), full(r.tex_nlev)],
-      out_specs=pl.BlockSpec((ROWS, w), lambda i: (i, 0)),
+      out_specs=pl.BlockSpec((rows, w), lambda i: (i, 0)),
       interpret=interpret,
   )(col, env, pix, texels, info, r.tex_nlev)
   rgba = jax.lax.bitcast_convert_type(packed[:r.height], jnp.uint8)   # little-endian
