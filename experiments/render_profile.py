@@ -12,7 +12,8 @@ On the Turtlebot compound course (as `bench_render.py --scene course:compound`),
   unlit       textured, with only ambient light (no model lights, no headlight)
   depth       the cast alone (`Renderer.depth`: no surface records, no shading)
   fused       full, shaded by the fused Pallas kernel (shading='pallas'; also
-              fused_nearest, fused_untextured), each checked against its XLA variant:
+              fused_nearest, fused_untextured, and other block sizes and warp counts:
+              fused_rows8, fused_rows32, fused_warps8), each checked against its XLA variant:
               the share of pixels that differ and the largest difference (of 255)
 
 and, from the compiled executable of `full`, counts the kernels (fusions and other
@@ -121,9 +122,10 @@ def main(argv=None):
           'fused_untextured': (fused.replace(has_textures=False), 'render'),
       })
       # Other block sizes of the kernel (rows of the image per program).
-      for rows in (8, 32):
-        variants[f'fused_rows{rows}'] = (fused, lambda d, f=fused, rows=rows: (
-            renderer_pallas.shade(f, *f._fused_inputs(d)[1:], rows=rows),))
+      for name, kw in (('rows8', dict(rows=8)), ('rows32', dict(rows=32)),
+                       ('warps8', dict(num_warps=8))):
+        variants[f'fused_{name}'] = (fused, lambda d, f=fused, kw=kw: (
+            renderer_pallas.shade(f, *f._fused_inputs(d)[1:], **kw),))
   base = variants['full'][0]
   out = {'device': str(jax.devices()[0]), 'jax': jax.__version__,
          'describe': base.describe(), 'results': []}

@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.experimental import pallas as pl
+from jax.experimental.pallas import triton as pltriton
 
 __all__ = ['COL', 'PLANE', 'ENV_BASE', 'unsupported', 'shade']
 
@@ -252,13 +253,18 @@ def pixel_tables(r, rows: int = ROWS) -> jax.Array:
   return jnp.stack([kk, 1.0 / ksafe, 1.0 / jnp.sqrt(1 + kk * kk), jnp.sqrt(1 + kk * kk)])
 
 
-def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS):
+def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS,
+          num_warps: int = 4):
   """RGB (H, W, 3) uint8 of one frame from its column record col (len(COL), W) and
-  scalars env (see ENV_BASE, PLANE), float32. vmap it for a batch. `rows`: image rows
-  per kernel program (rows x W must be a power of 2)."""
+  scalars env (see ENV_BASE, PLANE), float32. vmap it for a batch.
+
+  interpret: None (default) compiles the kernel with Triton where the computation is
+    lowered for CUDA and interprets it on other platforms (chosen when lowering, so a
+    function traced on a CPU host still gets the kernel on a GPU); True / False force.
+  rows: image rows per kernel program (rows x W must be a power of 2).
+  num_warps: Triton warps per program.
+  """
   n_planes = (env.shape[0] - ENV_BASE - 3 * len(r.lights)) // len(PLANE)
-  if interpret is None:
-    interpret = jax.default_backend() != 'gpu'
   pix = pixel_tables(r, rows)
   hp, w = pix.shape[1], r.width
   n_levels = int(r.tex_info.shape[1])
@@ -266,15 +272,24 @@ def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS):
   full = lambda a: pl.BlockSpec(a.shape, lambda i: (0,) * a.ndim)
   texels = r.texels.reshape(-1)
   info = r.tex_info.reshape(-1)
-  packed = pl.pallas_call(
-      kernel,
-      out_shape=jax.ShapeDtypeStruct((hp, w), jnp.uint32),
-      grid=(hp // rows,),
-      in_specs=[full(col), full(env), pl.BlockSpec((4, rows, w), lambda i: (0, i, 0)),
-                full(texels), full(info), full(r.tex_nlev)],
-      out_specs=pl.BlockSpec((rows, w), lambda i: (i, 0)),
-      interpret=interpret,
-  )(col, env, pix, texels, info, r.tex_nlev)
+
+  def call(interpret_, col, env):
+    return pl.pallas_call(
+        kernel,
+        out_shape=jax.ShapeDtypeStruct((hp, w), jnp.uint32),
+        grid=(hp // rows,),
+        in_specs=[full(col), full(env), pl.BlockSpec((4, rows, w), lambda i: (0, i, 0)),
+                  full(texels), full(info), full(r.tex_nlev)],
+        out_specs=pl.BlockSpec((rows, w), lambda i: (i, 0)),
+        interpret=interpret_,
+        # Triton, not Mosaic GPU (the default of some jax versions, which cannot vmap it).
+        compiler_params=pltriton.CompilerParams(num_warps=num_warps),
+    )(col, env, pix, texels, info, r.tex_nlev)
+
+  if interpret is None:
+    packed = jax.lax.platform_dependent(col, env, cuda=lambda c, e: call(False, c, e),
+                                        default=lambda c, e: call(True, c, e))
+  else:
+    packed = call(interpret, col, env)
   rgba = jax.lax.bitcast_convert_type(packed[:r.height], jnp.uint8)   # little-endian
   return rgba[..., :3]
-

@@ -425,6 +425,21 @@ def test_fused_shading_equals_the_xla_frames(variant):
   np.testing.assert_array_equal(np.asarray(depth_f), np.asarray(depth_x))
 
 
+def test_fused_shading_lowers_to_triton_for_a_gpu():
+  """The kernel lowers to a Triton call for CUDA (checked here without a GPU): an op
+  Triton lacks, or a block whose size is not a power of 2, fails here, not on the
+  GPU."""
+  m = mujoco.MjModel.from_xml_string(fused_scene_xml(3))
+  fused = Renderer.build(m, 'cam', 64, 48, exclude_bodies=('robot',), shading='pallas')
+  batch = posed_batch(m, [(0.0, 0.0, 0.3), (0.2, -0.1, 2.0)])
+  render = jax.jit(jax.vmap(lambda d: fused.render(d)[0]))
+  try:
+    text = render.trace(batch).lower(lowering_platforms=('cuda',)).as_text()
+  except (ImportError, NotImplementedError) as e:   # a jaxlib built without Triton
+    pytest.skip(f'no Triton lowering in this jaxlib: {e}')
+  assert text.count('__gpu$xla.gpu.triton') == 1
+
+
 def test_fused_shading_scope_and_auto(walls):
   m = walls[0]
   # Two wall heights (two candidate layers) and a sphere: outside the kernel's scope.
