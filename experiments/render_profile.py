@@ -13,7 +13,8 @@ On the Turtlebot compound course (as `bench_render.py --scene course:compound`),
   depth       the cast alone (`Renderer.depth`: no surface records, no shading)
   fused       full, shaded by the fused Pallas kernel (shading='pallas'; also
               fused_nearest, fused_untextured, and other block sizes and warp counts:
-              fused_rows8, fused_rows32, fused_warps8), each checked against its XLA variant:
+              fused_rows8, fused_rows32, fused_warps8, and fused_channels: uint8 stores in
+              the kernel), each checked against its XLA variant:
               the share of pixels that differ and the largest difference (of 255)
 
 and, from the compiled executable of `full`, counts the kernels (fusions and other
@@ -123,7 +124,7 @@ def main(argv=None):
       })
       # Other block sizes of the kernel (rows of the image per program).
       for name, kw in (('rows8', dict(rows=8)), ('rows32', dict(rows=32)),
-                       ('warps8', dict(num_warps=8))):
+                       ('warps8', dict(num_warps=8)), ('channels', dict(channels_out=True))):
         variants[f'fused_{name}'] = (fused, lambda d, f=fused, kw=kw: (
             renderer_pallas.shade(f, *f._fused_inputs(d)[1:], **kw),))
   base = variants['full'][0]

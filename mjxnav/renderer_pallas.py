@@ -85,7 +85,7 @@ def _lerp_packed(a, b, w):
 
 
 def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, *, r,
-            n_planes, n_levels):
+            n_planes, n_levels, channels_out):
   """One block of rows x W pixels of one frame (see `shade` for the inputs)."""
   f32 = jnp.float32
   c = lambda name: col_ref[COL[name]][None, :]                # (1, W)
@@ -234,9 +234,13 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
       a = jnp.clip((tt - f0) / (f1 - f0), 0.0, 1.0)
       colour = colour * (1 - a) + bg * a
     colour = jnp.where(hit, colour, bg)
-    v = _rint(colour * 255.0).astype(jnp.int32).astype(jnp.uint32)
-    out = out | (v << sh)
-  out_ref[...] = out
+    v = _rint(colour * 255.0).astype(jnp.int32)
+    if channels_out:
+      out_ref[:, :, i] = v.astype(jnp.uint8)
+    else:
+      out = out | (v.astype(jnp.uint32) << sh)
+  if not channels_out:
+    out_ref[...] = out
 
 
 def pixel_tables(r, rows: int = ROWS) -> jax.Array:
@@ -254,7 +258,7 @@ def pixel_tables(r, rows: int = ROWS) -> jax.Array:
 
 
 def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS,
-          num_warps: int = 4):
+          num_warps: int = 4, channels_out: bool = False):
   """RGB (H, W, 3) uint8 of one frame from its column record col (len(COL), W) and
   scalars env (see ENV_BASE, PLANE), float32. vmap it for a batch.
 
@@ -263,12 +267,21 @@ def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS,
     function traced on a CPU host still gets the kernel on a GPU); True / False force.
   rows: image rows per kernel program (rows x W must be a power of 2).
   num_warps: Triton warps per program.
+  channels_out: the kernel stores the three uint8 channels itself (three strided byte
+    stores per pixel) instead of one packed uint32 that XLA then unpacks.
   """
   n_planes = (env.shape[0] - ENV_BASE - 3 * len(r.lights)) // len(PLANE)
   pix = pixel_tables(r, rows)
   hp, w = pix.shape[1], r.width
   n_levels = int(r.tex_info.shape[1])
-  kernel = lambda *refs: _kernel(*refs, r=r, n_planes=n_planes, n_levels=n_levels)
+  kernel = lambda *refs: _kernel(*refs, r=r, n_planes=n_planes, n_levels=n_levels,
+                                 channels_out=channels_out)
+  if channels_out:
+    out_shape, out_block = (hp, w, 3), (rows, w, 3)
+    out_dtype = jnp.uint8
+  else:
+    out_shape, out_block = (hp, w), (rows, w)
+    out_dtype = jnp.uint32
   full = lambda a: pl.BlockSpec(a.shape, lambda i: (0,) * a.ndim)
   texels = r.texels.reshape(-1)
   info = r.tex_info.reshape(-1)
@@ -276,11 +289,11 @@ def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS,
   def call(interpret_, col, env):
     return pl.pallas_call(
         kernel,
-        out_shape=jax.ShapeDtypeStruct((hp, w), jnp.uint32),
+        out_shape=jax.ShapeDtypeStruct(out_shape, out_dtype),
         grid=(hp // rows,),
         in_specs=[full(col), full(env), pl.BlockSpec((4, rows, w), lambda i: (0, i, 0)),
                   full(texels), full(info), full(r.tex_nlev)],
-        out_specs=pl.BlockSpec((rows, w), lambda i: (i, 0)),
+        out_specs=pl.BlockSpec(out_block, lambda i: (i,) + (0,) * (len(out_block) - 1)),
         interpret=interpret_,
         # Triton, not Mosaic GPU (the default of some jax versions, which cannot vmap it).
         compiler_params=pltriton.CompilerParams(num_warps=num_warps),
@@ -291,5 +304,7 @@ def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS,
                                         default=lambda c, e: call(True, c, e))
   else:
     packed = call(interpret, col, env)
+  if channels_out:
+    return packed[:r.height]
   rgba = jax.lax.bitcast_convert_type(packed[:r.height], jnp.uint8)   # little-endian
   return rgba[..., :3]
