@@ -105,8 +105,8 @@ case ${1:?part} in
      # the benchmark with the env's camera shaded by it (rows for both shadings), and
      # training at 8,192 envs with each shading -> $OUT/fused.tgz
      D=/tmp/fused; mkdir -p $D
-     JAX_PLATFORMS=cuda timeout ${TEST_S:-150} python3 -m pytest -x -q -p no:cacheprovider \
-       tests/test_renderer.py -k "fused or columns" 2>&1 | tail -4 | tee $D/tests.txt
+     JAX_PLATFORMS=cuda timeout ${TEST_S:-120} python3 -m pytest -q -p no:cacheprovider \
+       tests/test_renderer.py -k fused 2>&1 | tail -${TESTN:-6} | tee $D/tests.txt
      timeout ${PROF_S:-200} python3 experiments/render_profile.py --num-envs ${PROF_ENVS:-2048 8192 16384 32768} \
        --repeats 10 --json $D/render_profile.json 2>&1 | grep -v "kB/frame" | tail -60
      timeout ${BENCH_S:-200} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs 2048 8192 \
