@@ -10,12 +10,13 @@ planes, the lights). It writes only the packed RGB frame.
 
 Scope (checked by `unsupported`): the columns method with one candidate wall layer,
 other visible geoms all planes, directional lights (plus the headlight). Anything else
-keeps the XLA path. The kernel follows the XLA path's arithmetic step by step; images
-agree to a level or two of 255 except where a pixel's float rounding tips it across an
-edge (tests/test_renderer.py).
+keeps the XLA path. The kernel follows the XLA path's float32 arithmetic step by step:
+on the CPU (interpreted) the frames are bit-identical (tests/test_renderer.py). A GPU
+compiler may contract multiply-adds differently in the two paths, so there a pixel can
+round to a neighbouring level (render_profile.py reports how many).
 
-Lowers with Triton on the GPU; elsewhere it runs in Pallas's interpreter (slow: for
-tests, not for use).
+`shade` lowers to one Triton kernel where the computation is compiled for CUDA and runs
+in Pallas's interpreter elsewhere (for tests; about as fast as the XLA path on a CPU).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ PLANE = {n: i for i, n in enumerate((
 ENV_BASE = 6
 # Rows of one kernel program (a block of ROWS x W pixels; Triton needs a power of 2).
 ROWS = 16
-# mjtGeom / texture-mode / light-type values (as in renderer.py).
+# mjtGeom and light-type values (as in renderer.py).
 _PLANE_TYPE, _DIRECTIONAL = 0, 1
 
 
