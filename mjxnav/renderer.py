@@ -1028,7 +1028,8 @@ class Renderer:
       ri, ro, xface = slab(hx, hy, olx[j], oly[j], size[j, 0], size[j, 1])
       ok_col = jnp.isfinite(kmin)
       zc = c[j, 2]
-      rz1, rz2 = (zc - size[j, 2] - oz) * ik, (zc + size[j, 2] - oz) * ik    # (H, W)
+      zlo, zhi = zc - size[j, 2] - oz, zc + size[j, 2] - oz               # (W,)
+      rz1, rz2 = zlo * ik, zhi * ik                                      # (H, W)
       rzmin = jnp.minimum(rz1, rz2)
       ent = jnp.maximum(ri, rzmin)
       ext = jnp.minimum(ro, jnp.maximum(rz1, rz2))
@@ -1040,7 +1041,7 @@ class Renderer:
       best_l = jnp.where(better, li, best_l)
       layers.append(dict(j=j, r=r, side=ri >= rzmin, xface=xface, olx=olx[j], oly=oly[j],
                          hlx=hx, hly=hy, ex=exj, ey=eyj, cz=zc, ri=ri, ro=ro, ok=ok_col,
-                         zlo=zc - size[j, 2] - oz, zhi=zc + size[j, 2] - oz))
+                         zlo=zlo, zhi=zhi))
     return best_r, best_l, layers
 
   def _wall_records(self, o, k, best_l, layers, table):
@@ -1288,20 +1289,34 @@ class Renderer:
     return jnp.where(hit[:, None], colour, bg[None])
 
   # --------------------------------------------------------------------- render
+  @property
+  def other_vis(self) -> tuple[int, ...]:
+    """Visible geoms (indices into vis_ids) that the columns method casts densely."""
+    col = set(self.col_vis)
+    return tuple(i for i in range(len(self.vis_ids)) if i not in col)
+
+  def _kinematics(self, data):
+    """Camera origin (3,), camera rotation (3, 3), geom positions and rotations, f32."""
+    return (data.cam_xpos[self.camera_id].astype(jnp.float32),
+            data.cam_xmat[self.camera_id].reshape(3, 3).astype(jnp.float32),
+            data.geom_xpos.astype(jnp.float32), data.geom_xmat.astype(jnp.float32))
+
+  def _column_cast(self, o, cam_mat, xpos, xmat):
+    """The columns method's wall cast: (hdir (W, 2), k (H, W), dirs (P, 3), forward,
+    best layer (H, W), layers (see `_columns`), wall depth t (P,))."""
+    hdir, k, dirs, fwd = self._column_rays(cam_mat)
+    rw, best_l, layers = self._columns(o, hdir, k, xpos, xmat)
+    t = (rw * jnp.sqrt(1 + k * k)).reshape(-1)
+    return hdir, k, dirs.reshape(-1, 3), fwd, best_l, layers, t
+
   def _cast_camera(self, data, records: bool = True):
     """(origin, dirs (P, 3), t (P,), surface records or None, forward (3,))."""
-    o = data.cam_xpos[self.camera_id].astype(jnp.float32)
-    cam_mat = data.cam_xmat[self.camera_id].reshape(3, 3).astype(jnp.float32)
-    xpos = data.geom_xpos.astype(jnp.float32)
-    xmat = data.geom_xmat.astype(jnp.float32)
+    o, cam_mat, xpos, xmat = self._kinematics(data)
     all_vis = range(len(self.vis_ids))
     table = self._frame_table(data) if records else None
     if self.method == 'columns':
-      hdir, k, dirs, fwd = self._column_rays(cam_mat)
-      rw, best_l, layers = self._columns(o, hdir, k, xpos, xmat)
-      t = (rw * jnp.sqrt(1 + k * k)).reshape(-1)
-      dirs = dirs.reshape(-1, 3)
-      others = [i for i in all_vis if i not in set(self.col_vis)]
+      _, k, dirs, fwd, best_l, layers, t = self._column_cast(o, cam_mat, xpos, xmat)
+      others = self.other_vis
       rec = None
       if records:
         rec = self._wall_records(o, k, best_l, layers, table)
@@ -1324,17 +1339,12 @@ class Renderer:
   def _fused_inputs(self, data):
     """Depth t (P,), column record (len(COL), W) and frame scalars for the fused
     kernel (`renderer_pallas`), from the same column cast as `_cast_camera`."""
-    o = data.cam_xpos[self.camera_id].astype(jnp.float32)
-    cam_mat = data.cam_xmat[self.camera_id].reshape(3, 3).astype(jnp.float32)
-    xpos = data.geom_xpos.astype(jnp.float32)
-    xmat = data.geom_xmat.astype(jnp.float32)
+    o, cam_mat, xpos, xmat = self._kinematics(data)
     table = self._frame_table(data)
-    hdir, k, dirs, fwd = self._column_rays(cam_mat)
-    rw, _, (L,) = self._columns(o, hdir, k, xpos, xmat)
-    t = (rw * jnp.sqrt(1 + k * k)).reshape(-1)
-    others = [i for i in range(len(self.vis_ids)) if i not in set(self.col_vis)]
+    hdir, _, dirs, fwd, _, (L,), t = self._column_cast(o, cam_mat, xpos, xmat)
+    others = self.other_vis
     if others:
-      td, _, _ = self._dense(o, dirs.reshape(-1, 3), xpos, xmat, others)
+      td, _, _ = self._dense(o, dirs, xpos, xmat, others)
       t = jnp.where(td < t, td, t)
     row = table[jnp.asarray(np.array(self.col_vis, np.int32))[L['j']]]       # (W, C)
     mode = row[:, _NF + _I_TEXMODE]
@@ -1363,12 +1373,9 @@ class Renderer:
                    emis=pr[_F_EMISSION], tex=jnp.where(mode == _TEX_NONE, -1.0, pr[_NF + _I_TEX]),
                    a0=pr[_F_PLANAR], b0=pr[_F_PLANAR + 1], a1=pr[_F_PLANAR + 2],
                    b1=pr[_F_PLANAR + 3], size0=pr[_F_SIZE], size1=pr[_F_SIZE + 1])
-      pos, mat = pr[_NF + _NI:_NF + _NI + 3], pr[_NF + _NI + 3:]
-      for n in renderer_pallas.PLANE:
-        if n[0] == 'p' and len(n) == 2:
-          plane[n] = pos['xyz'.index(n[1])]
-        elif n[0] == 'm':
-          plane[n] = mat[3 * int(n[1]) + int(n[2])]
+      pos, mat = pr[_NF + _NI:_NF + _NI + 3], pr[_NF + _NI + 3:]     # mat row-major
+      plane.update(px=pos[0], py=pos[1], pz=pos[2],
+                   **{f'm{a}{b}': mat[3 * a + b] for a in range(3) for b in range(3)})
       env.append(jnp.stack([jnp.asarray(plane[n], jnp.float32) for n in renderer_pallas.PLANE]))
     return t, col, jnp.concatenate(env)
 

@@ -53,9 +53,7 @@ def unsupported(r) -> str | None:
   layers = r.col_classes[1] if r.col_classes[0] == 'nearest' else len(r.col_classes)
   if layers != 1:
     return f'{layers} candidate wall layers per pixel, the kernel handles 1'
-  col = set(r.col_vis)
-  others = [r.vis_types[i] for i in range(len(r.vis_ids)) if i not in col]
-  if any(t != _PLANE_TYPE for t in others):
+  if any(r.vis_types[i] != _PLANE_TYPE for i in r.other_vis):
     return 'visible geoms other than wall boxes and planes'
   if any(light[0] != _DIRECTIONAL for light in r.lights):
     return 'spot or point lights (the kernel shades directional lights and the headlight)'
@@ -271,7 +269,7 @@ def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS,
   channels_out: the kernel stores the three uint8 channels itself (three strided byte
     stores per pixel) instead of one packed uint32 that XLA then unpacks.
   """
-  n_planes = (env.shape[0] - ENV_BASE - 3 * len(r.lights)) // len(PLANE)
+  n_planes = len(r.other_vis)
   pix = pixel_tables(r, rows)
   hp, w = pix.shape[1], r.width
   n_levels = int(r.tex_info.shape[1])

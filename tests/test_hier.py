@@ -342,7 +342,7 @@ def test_replicate_summary_by_hand(tmp_path):
   assert summarize_seeds.summarize_reached(runs) == {
       'learned': {'dark 1': pytest.approx(0.6), 'goal': pytest.approx(0.4)},
       'single': {'dark 1': 0.9, 'goal': 0.5}}
-  s = summarize_seeds.summarize([summarize_seeds.load_run(a), summarize_seeds.load_run(b)])
+  s = summarize_seeds.summarize(runs)
   assert list(s['train']) == ['learned', 'extra', 'single']  # the fuller run's order
   learned = s['train']['learned']
   assert learned['reward_mean'] == pytest.approx(950.0)

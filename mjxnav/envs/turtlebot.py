@@ -94,6 +94,9 @@ class TurtlebotConfig:
       raise unknown('course', self.course, arena.COURSES)
     if self.obs not in ('rgb', 'gray', 'lidar'):
       raise ConfigError(f"obs must be 'rgb', 'gray' or 'lidar', got {self.obs!r}")
+    from mjxnav.renderer import SHADINGS
+    if self.render_shading not in SHADINGS:
+      raise unknown('render_shading', self.render_shading, SHADINGS)
     if self.reward not in ('paper', 'progress'):
       raise ConfigError(f"reward must be 'paper' or 'progress', got {self.reward!r}")
     for name in ('width', 'height', 'frame_stack', 'lidar_rays', 'n_substeps'):
