@@ -111,6 +111,9 @@ case ${1:?part} in
        --repeats 10 --json $D/render_profile.json 2>&1 | grep -v "kB/frame" | tail -60
      timeout ${BENCH_S:-200} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs ${BENCH_ENVS:-2048 8192} \
        --sections ${BENCH_SECTIONS:-physics env render} --env-set render_shading=pallas --json $D/bench_render.json 2>&1 | tail -12
+     # (a kernel that fails here still leaves the XLA shading's benchmark)
+     [[ -f $D/bench_render.json ]] || timeout ${BENCH_S:-200} python3 -m mjxnav.cli bench --env turtlebot-compound \
+       --num-envs ${BENCH_ENVS:-2048 8192} --sections ${BENCH_SECTIONS:-physics env render} --json $D/bench_render.json 2>&1 | tail -12
      [[ ${TRAIN:-1} == 0 ]] || for sh in pallas xla; do
        timeout ${TRAIN_S:-90} python3 -m mjxnav.cli bench --env turtlebot-env1 --num-envs 8192 \
          --sections train --set batch_size=2048 --set updates_per_iteration=4 \
