@@ -103,11 +103,12 @@ case ${1:?part} in
   fused) # the fused Pallas shading kernel (mjxnav/renderer_pallas.py): its tests on the
      # GPU, the renderer's variants with and without it (and whether the frames agree),
      # the benchmark with the env's camera shaded by it (rows for both shadings), and
-     # training at 8,192 envs with each shading -> $OUT/fused.tgz
+     # training at 8,192 envs with each shading -> $OUT/fused.tgz (PROF=0 / TRAIN=0 skip
+     # the profile / the training)
      D=/tmp/fused; mkdir -p $D
      JAX_PLATFORMS=cuda timeout ${TEST_S:-120} python3 -m pytest -q -p no:cacheprovider \
        tests/test_renderer.py -k fused 2>&1 | tail -${TESTN:-6} | tee $D/tests.txt
-     timeout ${PROF_S:-200} python3 experiments/render_profile.py --num-envs ${PROF_ENVS:-2048 8192 16384 32768} \
+     [[ ${PROF:-1} == 0 ]] || timeout ${PROF_S:-200} python3 experiments/render_profile.py --num-envs ${PROF_ENVS:-2048 8192 16384 32768} \
        --repeats 10 --json $D/render_profile.json 2>&1 | grep -v "kB/frame" | tail -60
      timeout ${BENCH_S:-200} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs ${BENCH_ENVS:-2048 8192} \
        --sections ${BENCH_SECTIONS:-physics env render} --env-set render_shading=pallas --json $D/bench_render.json 2>&1 | tail -12
