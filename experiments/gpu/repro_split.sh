@@ -110,11 +110,11 @@ case ${1:?part} in
        tests/test_renderer.py -k fused 2>&1 | tail -${TESTN:-6} | tee $D/tests.txt
      [[ ${PROF:-1} == 0 ]] || timeout ${PROF_S:-200} python3 experiments/render_profile.py --num-envs ${PROF_ENVS:-2048 8192 16384 32768} \
        --repeats 10 --json $D/render_profile.json 2>&1 | grep -v "kB/frame" | tail -60
-     timeout ${BENCH_S:-200} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs ${BENCH_ENVS:-2048 8192} \
-       --sections ${BENCH_SECTIONS:-physics env render} --env-set render_shading=pallas --json $D/bench_render.json 2>&1 | tail -12
-     # (a kernel that fails here still leaves the XLA shading's benchmark)
-     [[ -f $D/bench_render.json ]] || timeout ${BENCH_S:-200} python3 -m mjxnav.cli bench --env turtlebot-compound \
-       --num-envs ${BENCH_ENVS:-2048 8192} --sections ${BENCH_SECTIONS:-physics env render} --json $D/bench_render.json 2>&1 | tail -12
+     # The env's camera shaded by the kernel; if that fails here, by the XLA shading.
+     for sh in pallas xla; do [[ -f $D/bench_render.json ]] && break
+       timeout ${BENCH_S:-200} python3 -m mjxnav.cli bench --env turtlebot-compound --num-envs ${BENCH_ENVS:-2048 8192} \
+         --sections ${BENCH_SECTIONS:-physics env render} --env-set render_shading=$sh --json $D/bench_render.json 2>&1 | tail -12
+     done
      [[ ${TRAIN:-1} == 0 ]] || for sh in pallas xla; do
        timeout ${TRAIN_S:-90} python3 -m mjxnav.cli bench --env turtlebot-env1 --num-envs 8192 \
          --sections train --set batch_size=2048 --set updates_per_iteration=4 \
