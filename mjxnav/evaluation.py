@@ -7,6 +7,8 @@
                           the true region label -> policy (pi1 in region 0, pi2 in 1)
   hand-crafted, look-ahead  (Turtlebot courses) the label of the path one meta-step of
                           driving ahead (N x 5 cm): it hands over before a new region
+  hand-crafted, by sight  (Turtlebot, RGB) no label: pi2 while the bottom of the
+                          frame shows the dark theme's colours, every N steps
   low-level (compound)    one DQN trained directly on the compound course (optional)
   pi1 alone, pi2 alone    each elementary policy on the whole course (named policies
                           of the env, e.g. 'drive', 'yield', are labelled by name)
@@ -36,7 +38,10 @@ from mjxnav.errors import CheckpointError, ConfigError
 LEARNED = 'meta-policy (learned)'
 HANDCRAFTED = 'hand-crafted meta-policy'
 HANDCRAFTED_AHEAD = 'hand-crafted, one meta-step look-ahead'
+HANDCRAFTED_SIGHT = 'hand-crafted, by sight'
 SINGLE = 'low-level policy (compound env.)'
+# The selectors of the N sweep: their rule means the same at every N.
+_N_FREE = (LEARNED, HANDCRAFTED, HANDCRAFTED_SIGHT)
 
 
 def _meta_spec(meta_dir: str) -> dict:
@@ -95,6 +100,10 @@ def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
       # the new theme's first walls.
       selectors[HANDCRAFTED_AHEAD] = meta.env.lookahead_selector(
           table, meta.env.meta_step_distance(n_steps))
+    if hasattr(meta.env, 'sight_selector') and meta.env.config.obs == 'rgb':
+      # What the camera shows instead of a label: the same frame the learned
+      # meta-policy sees, read by a fixed colour rule.
+      selectors[HANDCRAFTED_SIGHT] = meta.env.sight_selector(table)
   if single:
     selectors[SINGLE] = hier.constant_selector(len(low))
   for i, n in enumerate(names):
@@ -443,14 +452,16 @@ def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: st
   """Success and reward of the learned and hand-crafted meta-policies against N.
 
   The learned meta-policy was trained at one N; at other N it is the same network
-  deciding more or less often (the paper never studies N). Every N and both
-  selectors run in one compiled sweep (`hier.make_n_sweep`).
+  deciding more or less often (the paper never studies N). The region switcher and,
+  where the env has one, the sight switcher do not depend on N's meaning (the
+  look-ahead's distance does, and is left out). Every N and every selector run in
+  one compiled sweep (`hier.make_n_sweep`).
   """
   spec = _meta_spec(meta_dir) if meta_dir else {}
   env_kwargs = _eval_env_kwargs(spec, env_kwargs)
   meta, selectors, _ = build(env_name, low, int(spec.get('n_steps', max(n_values))), meta_dir,
                              None, env_kwargs)
-  keep = {k: v for k, v in selectors.items() if k in (LEARNED, HANDCRAFTED)}
+  keep = {k: v for k, v in selectors.items() if k in _N_FREE}
   t0 = time.perf_counter()
   res = hier.make_n_sweep(meta, keep, n_values, episodes)(jax.random.PRNGKey(seed))
   print(f'N sweep ({len(n_values)} values x {len(keep)} selectors x {episodes} episodes, '
@@ -468,7 +479,7 @@ def _plot_sweep_n(rows, env_name, episodes, path):
   from mjxnav import viz
   plt = viz._plt()
   fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-  for name in (LEARNED, HANDCRAFTED):
+  for name in _N_FREE:
     sel = [r for r in rows if r['policy'] == name]
     if not sel:
       continue

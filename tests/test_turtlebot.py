@@ -9,7 +9,7 @@ import mjxnav
 from mjxnav import arena
 from mjxnav._mjx import mujoco, mjx
 from mjxnav.envs import turtlebot, wrappers
-from mjxnav.envs.base import quat_yaw
+from mjxnav.envs.base import quat_mul, quat_yaw, yaw_quat
 from mjxnav.errors import ConfigError, UnknownNameError
 
 
@@ -170,6 +170,48 @@ def test_lookahead_switcher_hands_over_one_meta_step_before_the_region():
   assert [at0(0.0), at0(3.4), at0(3.6), at0(7.4), at0(7.6), at0(10.0)] == [0, 0, 1, 1, 0, 0]
   with pytest.raises(ConfigError, match='look-ahead'):
     env.lookahead_selector([0, 1], -0.1)
+
+
+def test_dark_theme_share_by_hand():
+  frame = np.zeros((6, 4, 3), np.uint8)
+  frame[:] = arena.THEMES[0].floor_rgb                 # grey brick-theme floor
+  frame[0, :] = (156, 74, 47)                          # red-brown brick, top row
+  frame[-2:, :2] = arena.THEMES[1].floor_rgb           # purple: 4 of the bottom 8 pixels
+  frame[-1, 3] = (10, 10, 12)                          # a black wall pixel: 5 of 8
+  share = lambda rows: float(turtlebot.dark_theme_share(jnp.asarray(frame), rows))
+  assert share(2) == 5 / 8
+  assert share(6) == pytest.approx(5 / 24)
+  assert share(1) == 3 / 4
+  frame[:] = (156, 74, 47)
+  assert share(6) == 0.0
+
+
+def test_sight_switcher_picks_the_theme_it_sees():
+  # tiny-compound (cells 0-3 brick, 4-7 dark, 8-11 brick), from its RGB camera, the
+  # robot on the centreline facing along it: deep in a block the bottom of the frame
+  # is that block's floor (or wall), so the switcher picks that block's policy.
+  env = mjxnav.make('turtlebot-tiny-compound', width=32, height=24).unwrapped
+  course = env.course
+  cs = course.spec.cell_size
+  select = env.sight_selector([0, 1])
+
+  def look(s):  # the frame from the centreline point s metres along, facing along it
+    p, q = course.centreline_point(s), course.centreline_point(s + 0.05)
+    yaw = jnp.arctan2(q[1] - p[1], q[0] - p[0])
+    qpos = env._qpos0.at[:2].set(p).at[3:7].set(quat_mul(yaw_quat(yaw), env._quat0))
+    obs = env._frame(env.make_data(qpos))
+    return select(obs, {}, None), turtlebot.dark_theme_share(obs, 4)
+
+  cells = np.array([1.0, 2.0, 5.0, 6.0, 9.0])
+  picks, shares = jax.jit(jax.vmap(look))(jnp.asarray(cells * cs))
+  picks, shares = picks.tolist(), np.asarray(shares)
+  assert np.asarray(course.region_at(course.centreline_point(jnp.asarray(cells * cs)))).tolist() == picks
+  assert picks == [0, 0, 1, 1, 0]
+  assert shares[[0, 1, 4]].max() < 0.1 and shares[[2, 3]].min() > 0.9
+  with pytest.raises(ConfigError, match='share of pixels'):
+    env.sight_selector([0, 1], threshold=1.0)
+  with pytest.raises(ConfigError, match='RGB'):
+    mjxnav.make('turtlebot-tiny-compound', obs='lidar', lidar_rays=8).unwrapped.sight_selector([0, 1])
 
 
 def test_blocks_reached_along_the_course_by_hand():

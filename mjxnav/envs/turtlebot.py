@@ -194,6 +194,32 @@ class TurtlebotEnv(base.MjxEnv):
       return by_region(obs, {**info, 'region': self.course.region_ahead(info['progress'], distance)}, key)
     return select
 
+  def sight_selector(self, table, threshold: float = 0.9, rows: int | None = None):
+    """A hand-crafted meta-policy that looks: policy `table[1]` (the dark theme's)
+    while more than `threshold` of the bottom `rows` rows of the camera frame (default
+    the bottom sixth: the floor just ahead, or a wall the robot faces) show the dark
+    theme's colours (`dark_theme_share`), else `table[0]`. It needs no region label;
+    a boundary's hand-over comes when the robot sees the new theme under its nose.
+
+    Deciding every step it crosses the training layout far more often than at the
+    table's N = 10 (experiments/sight_switcher.py, docs/RESULTS.md).
+    """
+    c = self.config
+    if c.obs != 'rgb':
+      raise ConfigError(f"the sight switcher reads RGB frames; this env's obs is {c.obs!r}")
+    if not 0.0 <= threshold < 1.0:
+      raise ConfigError(f'the sight threshold is a share of pixels in [0, 1), got {threshold}')
+    rows = max(1, c.height // 6) if rows is None else int(rows)
+    if not 1 <= rows <= c.height:
+      raise ConfigError(f'rows must be in 1..{c.height} (the frame height), got {rows}')
+    brick_policy, dark_policy = (int(table[0]), int(table[1]))
+
+    def select(obs, info, key):
+      del info, key
+      share = dark_theme_share(obs[..., -3:], rows)  # the newest frame of a stack
+      return jnp.where(share > threshold, dark_policy, brick_policy).astype(jnp.int32)
+    return select
+
   def meta_step_distance(self, n_steps: int) -> float:
     """How far N steps of driving forward go (metres): 5 cm a step by default."""
     return float(n_steps * self.config.forward_speed * self.dt)
@@ -331,6 +357,19 @@ class TurtlebotEnv(base.MjxEnv):
       gray = jnp.sum(rgb.astype(jnp.float32) * w, axis=-1, keepdims=True)
       return jnp.clip(jnp.round(gray), 0, 255).astype(jnp.uint8)
     return rgb
+
+
+def dark_theme_share(frame: jax.Array, rows: int) -> jax.Array:
+  """Share (float32 scalar) of the bottom `rows` rows of an RGB frame (uint8
+  (H, W, 3)) in the dark theme's colours (`arena.THEMES[1]`): its purple floor
+  ((110, 40, 150); lit, blue stays > 40 above green and above red) or its black walls
+  (every channel < 40). The brick theme's grey floor and red-brown walls pass neither
+  test: blue is their lowest channel, and every channel stays >= 64 in rendered frames
+  (tests/test_turtlebot.py)."""
+  px = frame[-rows:, :, :3].astype(jnp.int32)
+  r, g, b = px[..., 0], px[..., 1], px[..., 2]
+  dark = ((b > g + 40) & (b > r)) | (jnp.max(px, axis=-1) < 40)
+  return jnp.mean(dark.astype(jnp.float32))
 
 
 def make_turtlebot(**overrides) -> TurtlebotEnv:
