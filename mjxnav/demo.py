@@ -72,10 +72,10 @@ def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
   (meta_dir / 'meta_env.json').write_text(json.dumps(meta.spec, indent=1))
   print(f'meta-policy: {res.env_steps:,} meta-steps in {time.perf_counter() - t0:.0f} s')
 
-  # 4. The table and the activation map (5 selectors x 48 episodes: the sweep's cost
+  # 4. The table and the activation map (6 selectors x 40 episodes: the sweep's cost
   # grows with their product, and the demo must stay within 5 minutes on 2 cores).
   rec = evaluation.eval_table(ENV, low, str(meta_dir), str(out / 'table'), n_steps=n_steps,
-                              episodes=32 if quick else 48, video=False)
+                              episodes=32 if quick else 40, video=False)
   wall = time.perf_counter() - t_start
   print(f'\ndemo done in {wall:.0f} s: {out}/course.png, {out}/table/table.md, '
         f'{out}/table/activation_map.png, {out}/table/episode_ends.png')
