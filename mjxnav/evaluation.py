@@ -217,7 +217,7 @@ def write_activation_maps(meta, results, names, path):
   if course is None or not hasattr(course, 'draw'):
     return None
   paths = []
-  for title in (LEARNED, HANDCRAFTED, HANDCRAFTED_AHEAD):
+  for title in (LEARNED, HANDCRAFTED, HANDCRAFTED_AHEAD, HANDCRAFTED_SIGHT):
     if title in results:
       r = results[title]
       paths.append((title, r.trace_xy[0], r.trace_active[0]))
