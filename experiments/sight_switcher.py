@@ -26,8 +26,6 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-LOW = ('mjxnav/assets/turtlebot/pi1', 'mjxnav/assets/turtlebot/pi2')
-
 
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -43,13 +41,16 @@ def main(argv=None):
   args = p.parse_args(argv)
 
   import jax
-  from mjxnav import evaluation, hier
+  from mjxnav import demo, evaluation, hier
+  low = demo.shipped_policies()
+  if low is None:
+    p.error('the shipped pi1 and pi2 (mjxnav/assets/turtlebot) are missing')
   out = Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   rows = []
   for cs in evaluation.check_course_seeds(args.course_seed):
     # A layout is the model itself, so each compiles its own sweep.
-    meta = hier.build_meta_env('turtlebot-compound', list(LOW), args.n_steps,
+    meta = hier.build_meta_env('turtlebot-compound', low, args.n_steps,
                                env_kwargs={'course_seed': cs})
     selectors = {f'pi2 above {t:.2f} dark': meta.env.sight_selector([0, 1], t, args.rows)
                  for t in args.thresholds}
@@ -72,6 +73,7 @@ def main(argv=None):
   (out / 'results.json').write_text(json.dumps(
       {'device': str(jax.devices()[0]), 'n_steps': args.n_steps, 'rows_used': args.rows,
        'episodes': args.episodes, 'key': args.seed, 'rows': rows}, indent=1))
+
 
 if __name__ == '__main__':
   main()

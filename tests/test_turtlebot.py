@@ -207,7 +207,7 @@ def test_sight_switcher_picks_the_theme_it_sees():
   picks, shares = picks.tolist(), np.asarray(shares)
   assert np.asarray(course.region_at(course.centreline_point(jnp.asarray(cells * cs)))).tolist() == picks
   assert picks == [0, 0, 1, 1, 0]
-  assert shares[[0, 1, 4]].max() < 0.1 and shares[[2, 3]].min() > 0.9
+  np.testing.assert_array_equal(shares, [0, 0, 1, 1, 0])  # no pixel of the other theme
   with pytest.raises(ConfigError, match='share of pixels'):
     env.sight_selector([0, 1], threshold=1.0)
   with pytest.raises(ConfigError, match='RGB'):

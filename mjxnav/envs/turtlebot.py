@@ -364,8 +364,8 @@ def dark_theme_share(frame: jax.Array, rows: int) -> jax.Array:
   (H, W, 3)) in the dark theme's colours (`arena.THEMES[1]`): its purple floor
   ((110, 40, 150); lit, blue stays > 40 above green and above red) or its black walls
   (every channel < 40). The brick theme's grey floor and red-brown walls pass neither
-  test: blue is their lowest channel, and every channel stays >= 64 in rendered frames
-  (tests/test_turtlebot.py)."""
+  test: blue is their lowest channel, and their brightest channel stays >= 64 in the
+  frames checked (tests/test_turtlebot.py: a share of exactly 0 deep in brick blocks)."""
   px = frame[-rows:, :, :3].astype(jnp.int32)
   r, g, b = px[..., 0], px[..., 1], px[..., 2]
   dark = ((b > g + 40) & (b > r)) | (jnp.max(px, axis=-1) < 40)
