@@ -95,6 +95,9 @@ def main(argv=None):
   p.add_argument('--elementary', nargs=2, metavar=('ENV1', 'ENV2'),
                  help="the envs pi1 and pi2 train on (default: the preset's)")
   p.add_argument('--no-sweep', action='store_true', help='skip the N sweep of the table stage')
+  p.add_argument('--n-steps', type=int, help="the meta-policy's N (low-level steps per meta-step; "
+                 "the table evaluates at the N it was trained at)")
+  p.add_argument('--sweep', type=int, nargs='+', metavar='N', help='the N of the N sweep')
   p.add_argument('--heldout', type=int, nargs='*', default=[1, 2, 3], metavar='SEED',
                  help='compound layouts (course_seed) no policy trained on, evaluated after '
                       'the table (default 1 2 3; none: skip)')
@@ -105,6 +108,14 @@ def main(argv=None):
                       'single and 100 * SEED for the meta-policy (default 0)')
   args = p.parse_args(argv)
   cfg = dict(PRESETS[args.preset])
+  if args.n_steps is not None:
+    if args.n_steps < 1:
+      p.error(f'--n-steps must be >= 1, got {args.n_steps}')
+    cfg['n_steps'] = args.n_steps
+  if args.sweep:
+    if min(args.sweep) < 1:
+      p.error(f'--sweep takes N >= 1, got {args.sweep}')
+    cfg['sweep'] = tuple(args.sweep)
   if args.elementary:
     cfg['elementary'] = tuple(args.elementary)
   low_steps = args.low_steps or cfg['low_steps']

@@ -13,6 +13,8 @@
 #   part perf: the renderer against its previous version, the benchmark, training at
 #              2k vs 8k envs -> $OUT/perf.tgz
 #   part fused: the fused Pallas shading kernel against the XLA shading -> $OUT/fused.tgz
+#   part smalln: a meta-policy trained at a short meta-step (NM, default 2) over the
+#              shipped pi1, pi2, against the sight switcher -> $OUT/meta.tgz table.tgz
 source experiments/gpu/session1.sh none
 R=${R:-runs/repro}
 mkdir -p $R
@@ -74,6 +76,16 @@ case ${1:?part} in
      rep --stages low --low-runs single --low-steps 60000000 --minutes-per-policy ${MIN:-1.0}
      pack single
      TABLE_BY=${REST_S:-580} meta_table 1.0 ;;
+  smalln) # the meta-policy at N = NM (default 2) over the shipped pi1 and pi2, for
+     # META_MIN (2.5) minutes, evaluated every META_EVAL meta-steps; then at that N the
+     # table and the held-out layouts without a single policy, then the N sweep
+     # (SWEEP_NS, default 1 2 3 10); the table stage stops at REST_S (580) s
+     for p in pi1 pi2; do [[ -d $R/$p ]] || cp -r mjxnav/assets/turtlebot/$p $R/; done
+     REP_ARGS="${REP_ARGS:-} --no-single --n-steps ${NM:-2} --sweep ${SWEEP_NS:-1 2 3 10}"
+     rep --stages meta --minutes-per-policy ${META_MIN:-2.5} --meta-set eval_every=${META_EVAL:-300000}
+     pack meta
+     TAILN=40 PY_TIMEOUT=$((${REST_S:-580} - SECONDS)) rep --stages table
+     tar czf $OUT/table.tgz -C $R table timings.json ;;
   table) # the table and the held-out layouts again over carried meta and single runs
      # (.carry/meta.tgz, single.tgz) and the shipped pi1 and pi2
      for p in pi1 pi2; do [[ -d $R/$p ]] || cp -r mjxnav/assets/turtlebot/$p $R/; done
