@@ -22,9 +22,6 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-LOW = ('mjxnav/assets/turtlebot/pi1', 'mjxnav/assets/turtlebot/pi2')
-
-
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument('--out', required=True)
@@ -34,8 +31,11 @@ def main(argv=None):
   args = p.parse_args(argv)
 
   import jax
-  from mjxnav import evaluation, hier, viz
-  meta = hier.build_meta_env('turtlebot-compound', list(LOW), 1,
+  from mjxnav import demo, evaluation, hier, viz
+  low = demo.shipped_policies()
+  if low is None:
+    p.error('the shipped pi1 and pi2 (mjxnav/assets/turtlebot) are missing')
+  meta = hier.build_meta_env('turtlebot-compound', low, 1,
                              env_kwargs={'course_seed': args.course_seed})
   env = meta.env
   selectors = {f'hand over {d:.2f} m early': env.lookahead_selector([0, 1], d)

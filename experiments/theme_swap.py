@@ -29,9 +29,6 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-LOW = ('mjxnav/assets/turtlebot/pi1', 'mjxnav/assets/turtlebot/pi2')
-
-
 def one_theme(spec, theme: int, name: str):
   """`spec` with every block in `theme`: the same cells, walls where they were."""
   return dataclasses.replace(spec, name=name, blocks=tuple(
@@ -57,7 +54,10 @@ def main(argv=None):
   args = p.parse_args(argv)
 
   import jax
-  from mjxnav import arena, evaluation, hier
+  from mjxnav import demo, arena, evaluation, hier
+  low = demo.shipped_policies()
+  if low is None:
+    p.error('the shipped pi1 and pi2 (mjxnav/assets/turtlebot) are missing')
   from mjxnav.envs import turtlebot
   base = arena.COURSES['compound']
   # Registered for this process only, so the env's config accepts them by name.
@@ -75,7 +75,7 @@ def main(argv=None):
     assert np.array_equal(_inside_walls(course.walls), _inside_walls(ref.walls)), variant
     kwargs = {'course': course_name, 'course_seed': args.course_seed,
               'episode_length': turtlebot.EPISODE_LENGTHS['compound']}
-    meta = hier.build_meta_env('turtlebot-compound', list(LOW), 10, env_kwargs=kwargs)
+    meta = hier.build_meta_env('turtlebot-compound', low, 10, env_kwargs=kwargs)
     selectors = {'pi1 alone': hier.constant_selector(0), 'pi2 alone': hier.constant_selector(1)}
     t0 = time.perf_counter()
     res = hier.make_evaluator(meta, selectors, args.episodes, keep_traces=1)(jax.random.PRNGKey(0))
