@@ -355,3 +355,20 @@ def test_replicate_summary_by_hand(tmp_path):
   assert held['success_mean'] == pytest.approx(0.4)
   text = summarize_seeds.format_markdown(s, ['a', 'b'])
   assert '| extra | – | 10.0 / 0.0% |' in text
+
+
+def test_shipped_meta_policy_finds_its_low_level_policies_from_anywhere(tmp_path, monkeypatch):
+  """meta_env.json stores the low-level run directories relative to where train-meta ran
+  (the repo root); read from another working directory, the shipped one's still resolve,
+  and a name an env offers (a hexapod gait) is left as it is."""
+  from pathlib import Path
+  from mjxnav import evaluation
+  shipped = Path(mjxnav.__file__).parent / 'assets' / 'turtlebot' / 'meta_n2'
+  monkeypatch.chdir(tmp_path)
+  low = evaluation._meta_spec(str(shipped))['low']
+  assert [Path(p).name for p in low] == ['pi1', 'pi2']
+  assert all((Path(p) / 'checkpoints').is_dir() for p in low)
+  run = tmp_path / 'run'
+  run.mkdir()
+  (run / 'meta_env.json').write_text(json.dumps({'low': ['fast', 'high'], 'n_steps': 10}))
+  assert evaluation._meta_spec(str(run))['low'] == ['fast', 'high']
