@@ -54,7 +54,7 @@ def main(argv=None):
   args = p.parse_args(argv)
 
   import jax
-  from mjxnav import demo, arena, evaluation, hier
+  from mjxnav import arena, demo, evaluation, hier
   low = demo.shipped_policies()
   if low is None:
     p.error('the shipped pi1 and pi2 (mjxnav/assets/turtlebot) are missing')

@@ -48,13 +48,7 @@ def _meta_spec(meta_dir: str) -> dict:
   path = Path(meta_dir) / 'meta_env.json'
   if not path.exists():
     raise CheckpointError(f'{meta_dir} has no meta_env.json: is it a `mjxnav train-meta` run?')
-  spec = json.loads(path.read_text())
-  # Low-level run directories are stored as given to train-meta, relative to the working
-  # directory then; those of a shipped meta-policy (mjxnav/assets) resolve from anywhere.
-  root = Path(__file__).resolve().parent.parent
-  spec['low'] = [s if Path(s).exists() or not (root / s).exists() else str(root / s)
-                 for s in spec.get('low', [])]
-  return spec
+  return json.loads(path.read_text())
 
 
 def _eval_env_kwargs(spec: dict, env_kwargs: dict | None) -> dict:

@@ -555,6 +555,15 @@ def format_table(results: Mapping[str, EvalResult], first: int | None = 10,
 
 
 # ---------------------------------------------------------------------- building
+def resolve_run_dir(path: str) -> str:
+  """`path`, or if it does not exist from the working directory but does from the
+  repo root, that one: run directories are stored as given (meta_env.json keeps
+  'mjxnav/assets/turtlebot/pi1'), so the shipped policies load from anywhere."""
+  from pathlib import Path
+  root = Path(__file__).resolve().parent.parent
+  return str(root / path) if not Path(path).exists() and (root / path).exists() else path
+
+
 def load_low_level(spec: str, env, name: str | None = None) -> LowLevelPolicy:
   """A low-level policy from a command-line spec.
 
@@ -568,6 +577,7 @@ def load_low_level(spec: str, env, name: str | None = None) -> LowLevelPolicy:
   from pathlib import Path
   from mjxnav import runner
   from mjxnav.errors import CheckpointError
+  spec = resolve_run_dir(spec)
   if not Path(spec).exists():
     known = f'; this env offers {", ".join(named)}' if named else ''
     raise CheckpointError(f'low-level policy {spec!r} is neither a policy name nor a '

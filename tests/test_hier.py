@@ -357,18 +357,16 @@ def test_replicate_summary_by_hand(tmp_path):
   assert '| extra | – | 10.0 / 0.0% |' in text
 
 
-def test_shipped_meta_policy_finds_its_low_level_policies_from_anywhere(tmp_path, monkeypatch):
-  """meta_env.json stores the low-level run directories relative to where train-meta ran
-  (the repo root); read from another working directory, the shipped one's still resolve,
-  and a name an env offers (a hexapod gait) is left as it is."""
+
+def test_low_level_run_directories_resolve_from_anywhere(tmp_path, monkeypatch):
+  """meta_env.json stores low-level run directories as given to train-meta, relative
+  to the repo root for the shipped pi1 and pi2; from another working directory they
+  still resolve to the shipped ones, and names and existing paths are left as they are."""
   from pathlib import Path
-  from mjxnav import evaluation
-  shipped = Path(mjxnav.__file__).parent / 'assets' / 'turtlebot' / 'meta_n2'
+  from mjxnav import demo
+  shipped = demo.shipped_policies()
   monkeypatch.chdir(tmp_path)
-  low = evaluation._meta_spec(str(shipped))['low']
-  assert [Path(p).name for p in low] == ['pi1', 'pi2']
-  assert all((Path(p) / 'checkpoints').is_dir() for p in low)
-  run = tmp_path / 'run'
-  run.mkdir()
-  (run / 'meta_env.json').write_text(json.dumps({'low': ['fast', 'high'], 'n_steps': 10}))
-  assert evaluation._meta_spec(str(run))['low'] == ['fast', 'high']
+  assert hier.resolve_run_dir('mjxnav/assets/turtlebot/pi1') == str(Path(shipped[0]).resolve())
+  assert hier.resolve_run_dir('fast') == 'fast'
+  (tmp_path / 'mjxnav' / 'assets' / 'turtlebot' / 'pi1').mkdir(parents=True)
+  assert hier.resolve_run_dir('mjxnav/assets/turtlebot/pi1') == 'mjxnav/assets/turtlebot/pi1'
