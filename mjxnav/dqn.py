@@ -28,6 +28,9 @@ target network "updated every 10,000 time steps" and decaying epsilon-greedy. He
   (+5 a step, -200 a crash) most TD errors exceed a Huber delta of 1, so the loss is
   ~L1; a scale of 0.01 keeps them in its quadratic part. Q-values are then in scaled
   units (the logged q_mean / q_acting are divided back); greedy actions are unchanged.
+- `augment_hflip` (off by default): each sampled transition is mirrored left-right
+  with probability 1/2, its image obs flipped and its action mapped to the mirrored
+  world's (`hflip_augment`). For worlds that are mirror-symmetric; the paper has none.
 - Termination (`done` and not `truncation`) stops bootstrapping; time limits
   (`info['truncation']`, brax's EpisodeWrapper) bootstrap from the last frame.
 - `n_step` > 1: n-step returns from sampled sequences of n+1 items, stopping at the
@@ -113,7 +116,8 @@ from mjxnav.errors import ConfigError
 
 __all__ = [
     'DQNConfig', 'QNetwork', 'make_evaluate', 'TrainState', 'Trainer', 'make_train', 'make_network',
-    'make_optimizer', 'double_q_select', 'nstep_window', 'make_transitions', 'dqn_loss',
+    'make_optimizer', 'double_q_select', 'nstep_window', 'make_transitions', 'hflip_augment',
+    'dqn_loss',
     'linear_epsilon',
 ]
 
@@ -151,6 +155,9 @@ class DQNConfig:
   discount: float = 0.99
   discount_mode: Literal['step', 'smdp'] = 'step'
   target_update_period: int = 2_000  # gradient updates between hard target syncs
+  # Mirror augmentation of image obs: () = off; else action k becomes
+  # augment_hflip[k] in a left-right mirrored world (see `hflip_augment`).
+  augment_hflip: tuple[int, ...] = ()
   # Exploration.
   epsilon_start: float = 1.0
   epsilon_end: float = 0.05
@@ -214,6 +221,9 @@ class DQNConfig:
     need(n >= 1 and len(self.conv_kernels) == n and len(self.conv_strides) == n,
          'conv_features, conv_kernels and conv_strides must be non-empty and of equal '
          f'length, got {self.conv_features}, {self.conv_kernels}, {self.conv_strides}')
+    need(sorted(self.augment_hflip) == list(range(len(self.augment_hflip))),
+         'augment_hflip must be empty or a permutation of 0..num_actions-1 (the action '
+         f'each action becomes in the mirrored world), got {self.augment_hflip}')
     need(all(int(v) >= 1 for v in (*self.conv_features, *self.conv_kernels,
                                    *self.conv_strides, *self.mlp_features)),
          'conv and mlp sizes must be >= 1')
@@ -454,6 +464,27 @@ def make_transitions(seq: dict[str, jax.Array], n_step: int) -> Transitions:
                      next_obs=clean(next_obs), valid=valid.astype(jnp.float32))
 
 
+def hflip_augment(batch: Transitions, key: jax.Array, action_map) -> Transitions:
+  """Mirrors each sample left-right with probability 1/2 (obs and next_obs flipped
+  along the image width, the action replaced by `action_map[action]`).
+
+  A mirrored transition is as valid as the original wherever the world's dynamics are
+  mirror-symmetric: a Turtlebot's left and right turns swap (action_map (0, 2, 1));
+  a meta-policy's choice of behaviour does not change (identity map), so a staircase
+  seen turning one way teaches the other way too.
+
+  Args:
+    batch: `Transitions` with image obs (B, H, W[, C]).
+    key: PRNG key for the B coin flips.
+    action_map: int (A,) the mirrored action of each action.
+  """
+  flip = jax.random.bernoulli(key, 0.5, batch.action.shape)
+  mask = flip.reshape((-1,) + (1,) * (batch.obs.ndim - 1))
+  mirror = lambda x: jnp.where(mask, jnp.flip(x, axis=2), x)
+  action = jnp.where(flip, jnp.asarray(action_map, jnp.int32)[batch.action], batch.action)
+  return batch._replace(obs=mirror(batch.obs), next_obs=mirror(batch.next_obs), action=action)
+
+
 def dqn_loss(params, target_params, batch: Transitions, apply_fn: Callable,
              huber_delta: float, axis_name: str | None = None):
   """Masked double-DQN Huber loss (mean over valid samples).
@@ -669,6 +700,11 @@ def make_train(env, config: DQNConfig, mesh=None) -> Trainer:
                       "(a meta-env); use discount_mode='step'")
   obs_shape = tuple(raw_spec.obs.shape)
   obs_dtype = np.dtype(raw_spec.obs.dtype)
+  if cfg.augment_hflip and (len(cfg.augment_hflip) != num_actions or len(obs_shape) not in (2, 3)):
+    raise ConfigError(
+        f'augment_hflip mirrors images and maps each of the {num_actions} actions: it needs '
+        f'{num_actions} entries (got {len(cfg.augment_hflip)}) and image obs (H, W[, C]) '
+        f'(got obs of shape {obs_shape})')
   network = make_network(cfg, num_actions, len(obs_shape))
   episode_length = cfg.episode_length or int(getattr(env, 'episode_length', 0) or 0) \
       or DEFAULT_EPISODE_LENGTH
@@ -746,8 +782,12 @@ def make_train(env, config: DQNConfig, mesh=None) -> Trainer:
     # Each device samples B/n from its own rows; one device keeps the unsplit key.
     if n_dev > 1:
       key = jax.random.fold_in(key, jax.lax.axis_index(AXIS))
+    if cfg.augment_hflip:  # (an extra split only when on: unchanged runs stay bit-identical)
+      key, k_flip = jax.random.split(key)
     seq = buffer.sample(buffer_state, key).experience
     batch = make_transitions(seq, n)
+    if cfg.augment_hflip:
+      batch = hflip_augment(batch, k_flip, cfg.augment_hflip)
     batch = batch._replace(ret=batch.ret * cfg.reward_scale)
     # The gradient of this device's share of the global loss, then the sum over
     # devices: the gradient of the mean loss over all B samples, the same on every

@@ -177,6 +177,7 @@ def test_linear_epsilon_schedule():
     dict(conv_features=(8, 8), conv_kernels=(3, 3, 3)), dict(num_seeds=0),
     dict(episode_length=0), dict(eval_episodes=0), dict(max_grad_norm=-1.0),
     dict(iterations_per_chunk=0), dict(total_steps=1.5), dict(reward_scale=0.0),
+    dict(augment_hflip=(0, 0, 1)), dict(augment_hflip=(1, 2)),
 ])
 def test_bad_config_raises(bad):
   with pytest.raises(ConfigError):
@@ -311,6 +312,43 @@ def test_evaluation_reproducible_from_its_seed(pixel):
   b = jax.device_get(trainer.evaluate(ts.params, jax.random.PRNGKey(11), 256))
   assert a == b
   assert trainer.evaluate._cache_size() == 1
+
+
+def test_hflip_augment_by_hand():
+  b, h, w = 64, 2, 3
+  obs = jnp.arange(b * h * w * 3, dtype=jnp.int32).reshape(b, h, w, 3).astype(jnp.uint8)
+  t = dqn.Transitions(obs=obs, action=jnp.arange(b, dtype=jnp.int32) % 3,
+                      ret=jnp.zeros(b), boot_discount=jnp.ones(b), next_obs=obs + 1,
+                      valid=jnp.ones(b))
+  out = dqn.hflip_augment(t, jax.random.PRNGKey(3), (2, 1, 0))
+  o, a = np.asarray(obs), np.asarray(t.action)
+  flipped = np.array([not np.array_equal(np.asarray(out.obs[i]), o[i]) for i in range(b)])
+  assert 16 < flipped.sum() < 48                    # each sample a fair coin
+  for i in range(b):
+    want = o[i, :, ::-1] if flipped[i] else o[i]    # column j <- column w-1-j
+    np.testing.assert_array_equal(np.asarray(out.obs[i]), want)
+    np.testing.assert_array_equal(np.asarray(out.next_obs[i]), want + 1)
+    assert int(out.action[i]) == ((2 - a[i]) if flipped[i] else a[i])
+  with pytest.raises(ConfigError, match='augment_hflip'):   # vector obs cannot mirror
+    dqn.make_train(mjxnav.make('probe-constant'), dqn.DQNConfig(**PROBE, augment_hflip=(0,)))
+  with pytest.raises(ConfigError, match='3 entries'):
+    dqn.make_train(mjxnav.make('probe-pixel-corridor'),
+                   dqn.DQNConfig(**PIXEL, augment_hflip=(1, 0)))
+
+
+def test_pixel_probe_learns_with_mirrored_replay():
+  # The corridor is left-right symmetric with left and right swapped, so replay
+  # mirrored with that map is as true as the original: learning still succeeds. (The
+  # transform itself is checked by hand above. Left unmapped, the mirrored samples
+  # teach the wrong turn: 33% success with this key, but 93% with key 1, too
+  # seed-dependent to assert.)
+  env = mjxnav.make('probe-pixel-corridor')
+  trainer = dqn.make_train(env, dqn.DQNConfig(**PIXEL, augment_hflip=(2, 1, 0)))
+  ts = trainer.init(jax.random.PRNGKey(0))
+  for _ in range(8):
+    ts, _ = trainer.run_chunk(ts)
+  ev = jax.device_get(trainer.evaluate(ts.params, jax.random.PRNGKey(7), 256))
+  assert ev['success_rate'] >= 0.9, ev
 
 
 def test_several_seeds_vmapped():
