@@ -236,6 +236,11 @@ def cmd_eval_table(args):
     _positive('--sweep-n values', n)
   if args.course_seeds:  # checked before the table runs, not after
     evaluation.check_course_seeds(args.course_seeds, '--course-seeds')
+  if args.sweep_n and args.policies and not set(args.policies) & {
+      evaluation.short_name(k) for k in evaluation._N_FREE}:
+    from mjxnav.errors import ConfigError
+    raise ConfigError('the N sweep runs only ' + ', '.join(
+        evaluation.short_name(k) for k in evaluation._N_FREE) + '; --policies names none of them')
   low = args.low
   if not low and args.meta:
     low = evaluation._meta_spec(args.meta)['low']
@@ -246,14 +251,17 @@ def cmd_eval_table(args):
   rec = evaluation.eval_table(args.env, low, args.meta, args.out, n_steps=args.n_steps,
                         single=args.single, episodes=args.episodes,
                         table_episodes=args.table_episodes, seed=args.seed,
-                        env_kwargs=env_kwargs, video=not args.no_video)
+                        env_kwargs=env_kwargs, video=not args.no_video,
+                        policies=args.policies)
   if args.sweep_n:
     evaluation.sweep_n(args.env, low, args.meta, args.out, args.sweep_n,
-                       episodes=min(args.episodes, 512), seed=args.seed, env_kwargs=env_kwargs)
+                       episodes=min(args.episodes, 512), seed=args.seed, env_kwargs=env_kwargs,
+                       policies=args.policies)
   if args.course_seeds:
     evaluation.sweep_layouts(args.env, low, args.meta, args.out, args.course_seeds,
                              single=args.single, episodes=min(args.episodes, 512),
-                             seed=args.seed, env_kwargs=env_kwargs, n_steps=args.n_steps)
+                             seed=args.seed, env_kwargs=env_kwargs, n_steps=args.n_steps,
+                             policies=args.policies)
   written = [os.path.basename(f) for f in rec['files']] + (['sweep_n.png'] if args.sweep_n else [])
   written += ['sweep_layouts.md', 'sweep_layouts.png'] if args.course_seeds else []
   print(f'wrote {args.out}/: {", ".join(written)}')
@@ -415,6 +423,9 @@ def build_parser() -> argparse.ArgumentParser:
   s.add_argument('--course-seeds', type=int, nargs='+', metavar='S',
                  help='also evaluate every selector on these layouts of the course '
                       '(course_seed; e.g. layouts no policy trained on)')
+  s.add_argument('--policies', nargs='+', metavar='NAME',
+                 help='only these rows (fewer is faster): learned, region, ahead, sight, '
+                      'single, and each low-level policy by name (pi1, pi2, ...)')
   s.add_argument('--no-video', action='store_true')
   s.add_argument('--out', required=True, help='output directory')
   s.set_defaults(fn=cmd_eval_table)

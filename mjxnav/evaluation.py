@@ -42,6 +42,30 @@ HANDCRAFTED_SIGHT = 'hand-crafted, by sight'
 SINGLE = 'low-level policy (compound env.)'
 # The selectors of the N sweep: their rule means the same at every N.
 _N_FREE = (LEARNED, HANDCRAFTED, HANDCRAFTED_SIGHT)
+# Short names of the table's rows (`policies=`, the CLI's --policies); each
+# elementary policy's row 'NAME alone' is NAME.
+SHORT_NAMES = {LEARNED: 'learned', HANDCRAFTED: 'region', HANDCRAFTED_AHEAD: 'ahead',
+               HANDCRAFTED_SIGHT: 'sight', SINGLE: 'single'}
+
+
+def short_name(selector: str) -> str:
+  """The short name of a row of the table ('learned', 'sight', 'pi1', ...)."""
+  return SHORT_NAMES.get(selector, selector.removesuffix(' alone'))
+
+
+def keep_policies(selectors: dict, policies: Sequence[str] | None) -> dict:
+  """The selectors named in `policies` (short names), in the table's order; all of
+  them for None. An evaluation's cost grows with its selectors (every one is a branch
+  of one vmapped switch), so a subset is cheaper."""
+  if policies is None:
+    return selectors
+  by_short = {short_name(k): k for k in selectors}
+  bad = [p for p in policies if p not in by_short]
+  if bad or not policies:
+    raise ConfigError(f'unknown policies {", ".join(bad) or "(none given)"}; this table has: '
+                      f'{", ".join(by_short)}')
+  wanted = set(policies)
+  return {k: v for k, v in selectors.items() if short_name(k) in wanted}
 
 
 def _meta_spec(meta_dir: str) -> dict:
@@ -62,8 +86,9 @@ def _eval_env_kwargs(spec: dict, env_kwargs: dict | None) -> dict:
 def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
           single: str | None = None, env_kwargs: dict | None = None,
           table: Sequence[int] | None = None, trace_obs: bool = False,
-          trace_info: Sequence[str] = ()):
-  """The combined meta-env and the selectors of the table.
+          trace_info: Sequence[str] = (), policies: Sequence[str] | None = None):
+  """The combined meta-env and the selectors of the table (only those named in
+  `policies`, short names as `short_name` gives them, when given).
 
   Returns (meta_env, selectors dict, policy_names).
   """
@@ -108,15 +133,20 @@ def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
     selectors[SINGLE] = hier.constant_selector(len(low))
   for i, n in enumerate(names):
     selectors[f'{n} alone'] = hier.constant_selector(i)
-  return meta, selectors, all_names
+  return meta, keep_policies(selectors, policies), all_names
 
 
 def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: str,
                n_steps: int | None = None, single: str | None = None,
                episodes: int = 1000, table_episodes: int = 10, seed: int = 0,
                env_kwargs: dict | None = None, video: bool = True,
-               max_meta_steps: int | None = None) -> dict[str, Any]:
-  """Runs the table's sweep and writes its outputs into `out_dir`. Returns results."""
+               max_meta_steps: int | None = None,
+               policies: Sequence[str] | None = None) -> dict[str, Any]:
+  """Runs the table's sweep and writes its outputs into `out_dir`. Returns results.
+
+  `policies`: only these rows (short names: learned, region, ahead, sight, single,
+  pi1, ...; `short_name`); default all.
+  """
   if episodes < 1 or table_episodes < 1:
     raise ConfigError('episodes and table_episodes must be >= 1')
   spec = _meta_spec(meta_dir) if meta_dir else {}
@@ -124,7 +154,8 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   env_kwargs = _eval_env_kwargs(spec, env_kwargs)
   if meta_dir and n_steps != spec['n_steps']:
     print(f'note: the meta-policy was trained with N={spec["n_steps"]}, evaluated at N={n_steps}')
-  meta, selectors, names = build(env_name, low, n_steps, meta_dir, single, env_kwargs)
+  meta, selectors, names = build(env_name, low, n_steps, meta_dir, single, env_kwargs,
+                                 policies=policies)
   evaluate = hier.make_evaluator(meta, selectors, episodes, max_meta_steps=max_meta_steps)
   t0 = time.perf_counter()
   results = evaluate(jax.random.PRNGKey(seed))
@@ -354,7 +385,8 @@ def _lidar_video(env, xy, obs, active, info, keep, every, names, path):
 def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: str,
                   course_seeds: Sequence[int], single: str | None = None,
                   episodes: int = 256, seed: int = 0, env_kwargs: dict | None = None,
-                  n_steps: int | None = None) -> dict[str, Any]:
+                  n_steps: int | None = None,
+                  policies: Sequence[str] | None = None) -> dict[str, Any]:
   """The table's selectors on other layouts of the course (`course_seed`s), e.g.
   layouts no policy trained on: does sequencing generalise where a single policy
   trained on one layout may have learned that layout by heart?
@@ -372,7 +404,7 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   out.mkdir(parents=True, exist_ok=True)
   for cs in course_seeds:
     meta, selectors, names = build(env_name, low, n_steps, meta_dir, single,
-                                   {**base_kwargs, 'course_seed': cs})
+                                   {**base_kwargs, 'course_seed': cs}, policies=policies)
     res = hier.make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
     course = getattr(meta.env, 'course', None)
     reached = reached_blocks(res, course) if hasattr(course, 'region_spans') else {}
@@ -448,7 +480,8 @@ def _plot_layouts(rows, env_name, episodes, path):
 
 def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: str,
             n_values: Sequence[int], episodes: int = 256, seed: int = 0,
-            env_kwargs: dict | None = None) -> dict[str, Any]:
+            env_kwargs: dict | None = None,
+            policies: Sequence[str] | None = None) -> dict[str, Any]:
   """Success and reward of the learned and hand-crafted meta-policies against N.
 
   The learned meta-policy was trained at one N; at other N it is the same network
@@ -461,7 +494,10 @@ def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: st
   env_kwargs = _eval_env_kwargs(spec, env_kwargs)
   meta, selectors, _ = build(env_name, low, int(spec.get('n_steps', max(n_values))), meta_dir,
                              None, env_kwargs)
-  keep = {k: v for k, v in selectors.items() if k in _N_FREE}
+  keep = {k: v for k, v in keep_policies(selectors, policies).items() if k in _N_FREE}
+  if not keep:
+    raise ConfigError(f'the N sweep runs only {", ".join(short_name(k) for k in _N_FREE)}; '
+                      f'--policies left none of them')
   t0 = time.perf_counter()
   res = hier.make_n_sweep(meta, keep, n_values, episodes)(jax.random.PRNGKey(seed))
   print(f'N sweep ({len(n_values)} values x {len(keep)} selectors x {episodes} episodes, '

@@ -281,6 +281,26 @@ def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
     evaluation.sweep_layouts('probe', ['pi1'], None, str(tmp_path), [2, 2])
 
 
+def test_a_subset_of_the_table_plays_the_same_episodes():
+  """`policies=` keeps rows by short name, in the table's order; a kept row's
+  episodes are those of the full table (episode i has key i under every selector)."""
+  from mjxnav import evaluation
+  env = RegionProbe()
+  meta = hier.MetaEnv(env, [hier.ConstantPolicy(0, 'pi1'), hier.ConstantPolicy(1, 'pi2')], 3)
+  full = {evaluation.HANDCRAFTED: hier.region_selector([0, 1]),
+          'pi1 alone': hier.constant_selector(0), 'pi2 alone': hier.constant_selector(1)}
+  part = evaluation.keep_policies(full, ['pi2', 'region'])
+  assert list(part) == [evaluation.HANDCRAFTED, 'pi2 alone']
+  a = hier.make_evaluator(meta, full, 4)(jax.random.PRNGKey(2))
+  b = hier.make_evaluator(meta, part, 4)(jax.random.PRNGKey(2))
+  for name in part:
+    np.testing.assert_array_equal(a[name].returns, b[name].returns)
+    np.testing.assert_array_equal(a[name].end_xy, b[name].end_xy)
+  assert evaluation.keep_policies(full, None) is full
+  with pytest.raises(ConfigError, match='unknown policies sight; this table has: region, pi1, pi2'):
+    evaluation.keep_policies(full, ['sight'])
+
+
 class _ProbeCourse:
   """What eval-table's course plots need of a course, for `RegionProbe` (x in cells)."""
   length = 12.0
