@@ -77,12 +77,14 @@ case ${1:?part} in
      pack single
      TABLE_BY=${REST_S:-580} meta_table 1.0 ;;
   smalln) # the meta-policy at N = NM (default 2) over the shipped pi1 and pi2, for
-     # META_MIN (2.5) minutes, evaluated every META_EVAL meta-steps; then at that N the
+     # META_MIN (2.5) minutes, evaluated every META_EVAL meta-steps (FLIP=1: with mirrored
+     # replay, augment_hflip=0,1); then at that N the
      # table and the held-out layouts without a single policy, then the N sweep
      # (SWEEP_NS, default 1 2 10); the table stage stops at REST_S (580) s
      for p in pi1 pi2; do [[ -d $R/$p ]] || cp -r mjxnav/assets/turtlebot/$p $R/; done
      REP_ARGS="${REP_ARGS:-} --no-single --n-steps ${NM:-2} --sweep ${SWEEP_NS:-1 2 10}"
-     rep --stages meta --minutes-per-policy ${META_MIN:-2.5} --meta-set eval_every=${META_EVAL:-300000}
+     rep --stages meta --minutes-per-policy ${META_MIN:-2.5} --meta-set eval_every=${META_EVAL:-300000} \
+       ${FLIP:+--meta-set augment_hflip=0,1}
      pack meta
      TAILN=40 PY_TIMEOUT=$((${REST_S:-580} - SECONDS)) rep --stages table
      tar czf $OUT/table.tgz -C $R table timings.json ;;
