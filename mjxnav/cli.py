@@ -236,11 +236,8 @@ def cmd_eval_table(args):
     _positive('--sweep-n values', n)
   if args.course_seeds:  # checked before the table runs, not after
     evaluation.check_course_seeds(args.course_seeds, '--course-seeds')
-  if args.sweep_n and args.policies and not set(args.policies) & {
-      evaluation.short_name(k) for k in evaluation._N_FREE}:
-    from mjxnav.errors import ConfigError
-    raise ConfigError('the N sweep runs only ' + ', '.join(
-        evaluation.short_name(k) for k in evaluation._N_FREE) + '; --policies names none of them')
+  if args.sweep_n:
+    evaluation.check_sweep_policies(args.policies)
   low = args.low
   if not low and args.meta:
     low = evaluation._meta_spec(args.meta)['low']

@@ -68,6 +68,13 @@ def keep_policies(selectors: dict, policies: Sequence[str] | None) -> dict:
   return {k: v for k, v in selectors.items() if short_name(k) in wanted}
 
 
+def check_sweep_policies(policies: Sequence[str] | None) -> None:
+  """Raises ConfigError when `policies` leaves the N sweep none of its selectors."""
+  free = [short_name(k) for k in _N_FREE]
+  if policies is not None and not set(policies) & set(free):
+    raise ConfigError(f'the N sweep runs only {", ".join(free)}; --policies names none of them')
+
+
 def _meta_spec(meta_dir: str) -> dict:
   path = Path(meta_dir) / 'meta_env.json'
   if not path.exists():
@@ -494,10 +501,8 @@ def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: st
   env_kwargs = _eval_env_kwargs(spec, env_kwargs)
   meta, selectors, _ = build(env_name, low, int(spec.get('n_steps', max(n_values))), meta_dir,
                              None, env_kwargs)
+  check_sweep_policies(policies)
   keep = {k: v for k, v in keep_policies(selectors, policies).items() if k in _N_FREE}
-  if not keep:
-    raise ConfigError(f'the N sweep runs only {", ".join(short_name(k) for k in _N_FREE)}; '
-                      f'--policies left none of them')
   t0 = time.perf_counter()
   res = hier.make_n_sweep(meta, keep, n_values, episodes)(jax.random.PRNGKey(seed))
   print(f'N sweep ({len(n_values)} values x {len(keep)} selectors x {episodes} episodes, '

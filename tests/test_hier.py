@@ -287,17 +287,21 @@ def test_a_subset_of_the_table_plays_the_same_episodes():
   from mjxnav import evaluation
   env = RegionProbe()
   meta = hier.MetaEnv(env, [hier.ConstantPolicy(0, 'pi1'), hier.ConstantPolicy(1, 'pi2')], 3)
-  full = {evaluation.HANDCRAFTED: hier.region_selector([0, 1]),
+  # A coin-flip selector: its episodes differ from key to key, so they match the full
+  # table's only if each episode gets the same key in both.
+  coin = lambda obs, info, k: jax.random.bernoulli(k).astype(jnp.int32)
+  full = {evaluation.HANDCRAFTED: hier.region_selector([0, 1]), 'coin alone': coin,
           'pi1 alone': hier.constant_selector(0), 'pi2 alone': hier.constant_selector(1)}
-  part = evaluation.keep_policies(full, ['pi2', 'region'])
-  assert list(part) == [evaluation.HANDCRAFTED, 'pi2 alone']
-  a = hier.make_evaluator(meta, full, 4)(jax.random.PRNGKey(2))
-  b = hier.make_evaluator(meta, part, 4)(jax.random.PRNGKey(2))
+  part = evaluation.keep_policies(full, ['pi2', 'coin', 'region'])
+  assert list(part) == [evaluation.HANDCRAFTED, 'coin alone', 'pi2 alone']
+  a = hier.make_evaluator(meta, full, 16)(jax.random.PRNGKey(2))
+  b = hier.make_evaluator(meta, part, 16)(jax.random.PRNGKey(2))
+  assert len(set(np.asarray(a['coin alone'].returns).tolist())) > 1
   for name in part:
     np.testing.assert_array_equal(a[name].returns, b[name].returns)
     np.testing.assert_array_equal(a[name].end_xy, b[name].end_xy)
   assert evaluation.keep_policies(full, None) is full
-  with pytest.raises(ConfigError, match='unknown policies sight; this table has: region, pi1, pi2'):
+  with pytest.raises(ConfigError, match='unknown policies sight; this table has: region, coin, pi1, pi2'):
     evaluation.keep_policies(full, ['sight'])
 
 
