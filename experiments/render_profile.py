@@ -23,7 +23,8 @@ the intermediates that go through device memory between kernels. Their sum again
 the card's memory bandwidth bounds the frame rate from below (docs/PERFORMANCE.md).
 
 --baseline MODULE times the same variants of another Renderer (e.g. the previous
-version of the file) in the same run, prefixed base_.
+version of the file) in the same run, prefixed base_. --variants NAME... times only
+those (a short device call).
 """
 
 from __future__ import annotations
@@ -95,6 +96,8 @@ def main(argv=None):
   p.add_argument('--json', default=None)
   p.add_argument('--hlo', default=None, help='write the optimised HLO of `full` here')
   p.add_argument('--no-fused', action='store_true', help='skip the fused-kernel variants')
+  p.add_argument('--variants', nargs='+', default=None, metavar='NAME',
+                 help='time only these variants (e.g. full fused: a short device call)')
   p.add_argument('--baseline', default=None, metavar='MODULE',
                  help='also time the variants of the Renderer in MODULE (e.g. an earlier '
                       'version of mjxnav/renderer.py), prefixed base_, in the same run')
@@ -128,6 +131,11 @@ def main(argv=None):
         variants[f'fused_{name}'] = (fused, lambda d, f=fused, kw=kw: (
             renderer_pallas.shade(f, *f._fused_inputs(d)[1:], **kw),))
   base = variants['full'][0]
+  if args.variants:
+    unknown = sorted(set(args.variants) - set(variants))
+    if unknown:
+      p.error(f'unknown variants {unknown}; choose from {sorted(variants)}')
+    variants = {k: v for k, v in variants.items() if k in args.variants}
   out = {'device': str(jax.devices()[0]), 'jax': jax.__version__,
          'describe': base.describe(), 'results': []}
   print(base.describe(), flush=True)
