@@ -381,6 +381,47 @@ def test_replicate_summary_by_hand(tmp_path):
   assert '| extra | – | 10.0 / 0.0% |' in text
 
 
+def test_compare_arms_by_hand(tmp_path):
+  # A run whose table was evaluated at another N falls back to its N sweep; a run split
+  # into TRAIN_DIR:LAYOUTS_DIR; an unseen mean only where every layout is there.
+  from experiments import compare_arms
+  L = compare_arms.LEARNED
+  def rows(spec):
+    return [{'course_seed': c, 'policy': L, 'return_mean': r, 'success_rate': s} for c, r, s in spec]
+  a = tmp_path / 'a'
+  a.mkdir()
+  (a / 'results.json').write_text(json.dumps(
+      {'n_steps': 2, 'results': {L: {'return_mean': 5.0, 'success_rate': 0.9}}}))
+  (a / 'sweep_n.json').write_text(json.dumps([
+      {'n_steps': 2, 'policy': L, 'return_mean': 5.0, 'success_rate': 0.9},
+      {'n_steps': 1, 'policy': L, 'return_mean': 100.0, 'success_rate': 0.5}]))
+  (a / 'lay').mkdir()
+  (a / 'lay' / 'sweep_layouts.json').write_text(json.dumps(rows([(1, 10.0, 0.2), (2, 30.0, 0.6)])))
+  b = tmp_path / 'b'
+  b.mkdir()
+  (b / 'results.json').write_text(json.dumps(
+      {'n_steps': 1, 'results': {L: {'return_mean': 300.0, 'success_rate': 0.7}}}))
+  (b / 'sweep_layouts.json').write_text(json.dumps(rows([(1, 50.0, 0.4)])))
+  ra = compare_arms.load_run(f'{a}:{a}/lay', L, 1)
+  rb = compare_arms.load_run(str(b), L, 1)
+  assert ra['train'] == (100.0, 0.5) and rb['train'] == (300.0, 0.7)
+  cols = compare_arms.columns([ra, rb])
+  assert cols == ['training layout', 'layout 1', 'layout 2', 'unseen mean']
+  va, vb = compare_arms.values(ra, cols), compare_arms.values(rb, cols)
+  assert va['unseen mean'] == pytest.approx((20.0, 0.4)) and vb['unseen mean'] is None
+  assert compare_arms.arm_mean([va, vb], 'training layout') == pytest.approx((200.0, 0.6))
+  assert compare_arms.arm_mean([va, vb], 'layout 1') == pytest.approx((30.0, 0.3))
+  assert compare_arms.arm_mean([va, vb], 'unseen mean') == pytest.approx((20.0, 0.4))
+  text = compare_arms.format_markdown([('arm', [ra, rb])], None, 1)
+  assert '| **arm, mean of 2** | 200.0 / 60.0% | 30.0 / 30.0% | 30.0 / 60.0% | 20.0 / 40.0% |' in text
+  with pytest.raises(SystemExit, match='no results'):
+    compare_arms.load_run(str(b), 'other policy', 1)
+  with pytest.raises(SystemExit, match='no such directory'):
+    compare_arms.load_run(str(tmp_path / 'missing'), L, 1)
+  compare_arms.plot([('arm', [ra, rb])], ('ref', rb), 1, str(tmp_path / 'arms.png'))
+  assert (tmp_path / 'arms.png').stat().st_size > 0
+
+
 
 def test_low_level_run_directories_resolve_from_anywhere(tmp_path, monkeypatch):
   """meta_env.json stores low-level run directories as given to train-meta, relative
