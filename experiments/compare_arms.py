@@ -82,6 +82,13 @@ def arm_mean(vals: list[dict], col: str) -> tuple[float, float] | None:
   return tuple(np.mean(have, axis=0)) if have else None
 
 
+def coverage(vals: list[dict], col: str) -> str:
+  """' (k of n runs)' where only k of an arm's n runs have the column, so that a mean over
+  fewer runs than its row names says so; '' where all have it."""
+  k = sum(v[col] is not None for v in vals)
+  return '' if k == len(vals) else f' ({k} of {len(vals)} runs)'
+
+
 def format_markdown(arms: list[tuple[str, list[dict]]], reference: tuple[str, dict] | None,
                     n_steps: int) -> str:
   runs = [r for _, rs in arms for r in rs] + ([reference[1]] if reference else [])
@@ -94,7 +101,7 @@ def format_markdown(arms: list[tuple[str, list[dict]]], reference: tuple[str, di
     for r, v in zip(rs, vals):
       lines.append(f'| {label}: {r["name"]} | ' + ' | '.join(cell(v[c]) for c in cols) + ' |')
     lines.append(f'| **{label}, mean of {len(rs)}** | '
-                 + ' | '.join(cell(arm_mean(vals, c)) for c in cols) + ' |')
+                 + ' | '.join(cell(arm_mean(vals, c)) + coverage(vals, c) for c in cols) + ' |')
   if reference:
     v = values(reference[1], cols)
     lines.append(f'| {reference[0]} | ' + ' | '.join(cell(v[c]) for c in cols) + ' |')

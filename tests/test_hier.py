@@ -413,7 +413,8 @@ def test_compare_arms_by_hand(tmp_path):
   assert compare_arms.arm_mean([va, vb], 'layout 1') == pytest.approx((30.0, 0.3))
   assert compare_arms.arm_mean([va, vb], 'unseen mean') == pytest.approx((20.0, 0.4))
   text = compare_arms.format_markdown([('arm', [ra, rb])], None, 1)
-  assert '| **arm, mean of 2** | 200.0 / 60.0% | 30.0 / 30.0% | 30.0 / 60.0% | 20.0 / 40.0% |' in text
+  assert ('| **arm, mean of 2** | 200.0 / 60.0% | 30.0 / 30.0% | 30.0 / 60.0% (1 of 2 runs) '
+          '| 20.0 / 40.0% (1 of 2 runs) |') in text
   with pytest.raises(SystemExit, match='no results'):
     compare_arms.load_run(str(b), 'other policy', 1)
   with pytest.raises(SystemExit, match='no such directory'):
