@@ -12,9 +12,10 @@ On the Turtlebot compound course (as `bench_render.py --scene course:compound`),
   unlit       textured, with only ambient light (no model lights, no headlight)
   depth       the cast alone (`Renderer.depth`: no surface records, no shading)
   fused       full, shaded by the fused Pallas kernel (shading='pallas'; also
-              fused_nearest, fused_untextured, and other block sizes and warp counts:
-              fused_rows8, fused_rows32, fused_warps8, and fused_channels: uint8 stores in
-              the kernel), each checked against its XLA variant:
+              fused_nearest, fused_untextured, and other block sizes and warp counts
+              than the default 8 rows and 4 warps: fused_rows4, fused_rows16,
+              fused_rows32, fused_warps2, fused_warps8, and fused_channels: uint8 stores
+              in the kernel), each checked against its XLA variant:
               the share of pixels that differ and the largest difference (of 255)
 
 and, from the compiled executable of `full`, counts the kernels (fusions and other
@@ -110,6 +111,8 @@ def main(argv=None):
   variants = {}
   for prefix, cls in classes:
     base = cls.build(m, camera, 64, 48, method='columns', exclude_bodies=('robot',))
+    if hasattr(base, 'with_shading'):   # the XLA shading is the baseline, GPU or not
+      base = base.with_shading('xla')
     variants.update({
         f'{prefix}full': (base, 'render'),
         f'{prefix}nearest': (base.replace(texture_filter='nearest'), 'render'),
@@ -126,7 +129,8 @@ def main(argv=None):
           'fused_untextured': (fused.replace(has_textures=False), 'render'),
       })
       # Other block sizes of the kernel (rows of the image per program).
-      for name, kw in (('rows8', dict(rows=8)), ('rows32', dict(rows=32)),
+      for name, kw in (('rows4', dict(rows=4)), ('rows16', dict(rows=16)),
+                       ('rows32', dict(rows=32)), ('warps2', dict(num_warps=2)),
                        ('warps8', dict(num_warps=8)), ('channels', dict(channels_out=True))):
         variants[f'fused_{name}'] = (fused, lambda d, f=fused, kw=kw: (
             renderer_pallas.shade(f, *f._fused_inputs(d)[1:], **kw),))

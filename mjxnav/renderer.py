@@ -581,7 +581,7 @@ class Renderer:
             background: tuple[float, float, float] | None = None,
             geom_groups: Sequence[int] = (0, 1, 2), texture_filter: str = 'mipmap',
             max_layers: int = 4, max_mesh_faces: int = 4096,
-            shading: str = 'xla') -> 'Renderer':
+            shading: str = 'auto') -> 'Renderer':
     """Analyses `mj_model` once and returns a Renderer for camera `camera`.
 
     Args:
@@ -606,8 +606,9 @@ class Renderer:
       shading: how RGB frames are shaded: 'xla' (jax.numpy), 'pallas' (one fused
         kernel, `mjxnav.renderer_pallas`: Triton on the GPU, interpreted elsewhere; for
         the columns method with one wall layer, planes and directional lights) or
-        'auto' ('pallas' where the scene allows it and the default backend is a GPU).
-        Depth, segmentation and LIDAR are the same either way.
+        'auto', the default ('pallas' where the scene allows it and the default
+        backend is a GPU: the same frames, 1.3-2.6x as fast on an H200). Depth,
+        segmentation and LIDAR are the same either way.
 
     Raises:
       ConfigError: bad arguments. UnknownNameError: unknown camera or body names.

@@ -41,7 +41,10 @@ PLANE = {n: i for i, n in enumerate((
     'r', 'g', 'b', 'emis', 'tex', 'a0', 'b0', 'a1', 'b1', 'size0', 'size1'))}
 ENV_BASE = 6
 # Rows of one kernel program (a block of ROWS x W pixels; Triton needs a power of 2).
-ROWS = 16
+# 8 rather than 16 or 32: on an H200 at 64x48, 8 rows ran 1.50x as fast as 16 at 8,192
+# envs and 1.56x at 32,768 (more programs to hide the texture gathers' latency;
+# docs/PERFORMANCE.md).
+ROWS = 8
 # mjtGeom and light-type values (as in renderer.py).
 _PLANE_TYPE, _DIRECTIONAL = 0, 1
 

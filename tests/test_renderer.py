@@ -404,9 +404,10 @@ def test_fused_shading_equals_the_xla_frames(variant):
   odd = variant.startswith('fog')
   m = mujoco.MjModel.from_xml_string(fused_scene_xml(3, fog=odd, headlight=not odd,
                                                       second_plane=odd))
-  h = 40 if odd else 48       # 40 rows: not a multiple of the kernel's 16-row blocks
+  h = 36 if odd else 48       # 36 rows: not a multiple of the kernel's row blocks
   kw = dict(fog=(1.0, 3.0)) if odd else {}
-  xla = Renderer.build(m, 'cam', 64, h, method='columns', exclude_bodies=('robot',), **kw)
+  xla = Renderer.build(m, 'cam', 64, h, method='columns', exclude_bodies=('robot',),
+                       shading='xla', **kw)
   if variant == 'nearest':
     xla = xla.replace(texture_filter='nearest')
   if variant == 'untextured':
@@ -452,6 +453,7 @@ def test_fused_shading_scope_and_auto(walls):
   m2 = mujoco.MjModel.from_xml_string(fused_scene_xml(3))
   auto = Renderer.build(m2, 'cam', 64, 48, exclude_bodies=('robot',), shading='auto')
   assert auto.shading == ('pallas' if jax.default_backend() == 'gpu' else 'xla')
+  assert Renderer.build(m2, 'cam', 64, 48, exclude_bodies=('robot',)).shading == auto.shading
 
 # --------------------------------------------------------------- height fields
 def raymarch_hfield(origin, dirs, hdata, size, pos, rot, step=2e-3, t_max=8.0):

@@ -3,8 +3,13 @@
 # Turtlebot low-level policies. Writes everything under $OUT.
 #   stage: check | bench | low | meta | all
 set -u
-python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl || exit 1
+# (On a warm machine pip warns about every package already in /tmp/site: dropped.)
+python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl \
+  2> >(grep -v 'already exists' >&2) || exit 1
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+# A wheel missing from .whl/ would otherwise fail every stage one by one, minutes in.
+python3 -c "import mujoco, mujoco.mjx, brax, flashbax" || {
+  echo "missing wheels: run bash ../shared/gpu/fetch-wheels.sh && bash ../shared/gpu/fetch-wheels.sh flashbax here"; exit 1; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee $OUT/gpu.txt
 python3 -c "import jax; print(jax.__version__, jax.devices())" | tee -a $OUT/gpu.txt
 stage=${1:-all}

@@ -87,7 +87,7 @@ class TurtlebotConfig:
   start_jitter_yaw: float = 0.2  # rad, uniform
   episode_length: int = 0  # 0: the course's default (EPISODE_LENGTHS)
   render_method: str = 'auto'
-  render_shading: str = 'xla'  # Renderer.build's shading: 'xla', 'pallas' or 'auto'
+  render_shading: str = 'auto'  # Renderer.build's shading: 'auto', 'xla' or 'pallas'
 
   def validate(self) -> 'TurtlebotConfig':
     if self.course not in arena.COURSES:
