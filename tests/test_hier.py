@@ -436,3 +436,24 @@ def test_low_level_run_directories_resolve_from_anywhere(tmp_path, monkeypatch):
   assert hier.resolve_run_dir('fast') == 'fast'
   (tmp_path / 'mjxnav' / 'assets' / 'turtlebot' / 'pi1').mkdir(parents=True)
   assert hier.resolve_run_dir('mjxnav/assets/turtlebot/pi1') == 'mjxnav/assets/turtlebot/pi1'
+
+
+def test_shipped_meta_policy_loads_and_starts_with_pi1():
+  """The shipped H200 meta-policy (package data) loads from any working directory with
+  the shipped pi1 and pi2 its meta_env.json names, and at the course's start (a brick
+  corridor, where pi2 alone crashes within ~10 steps: -190.5 in every GPU table) it
+  picks pi1."""
+  from pathlib import Path
+  from mjxnav import demo, evaluation, runner
+  meta_dir = Path(demo.shipped_policies()[0]).parent / 'meta_n2'
+  spec = evaluation._meta_spec(str(meta_dir))
+  low = [hier.resolve_run_dir(d) for d in spec['low']]
+  assert [Path(d).resolve() for d in low] == [Path(d).resolve() for d in demo.shipped_policies()]
+  assert spec['n_steps'] == 2
+  params, info = runner.load_policy(str(meta_dir))
+  assert info['num_actions'] == 2 and tuple(info['obs_shape']) == (48, 64, 3)
+  env = mjxnav.make(spec['env'])
+  state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 4))
+  net = runner.greedy_policy(params, info).network
+  q = np.asarray(jax.jit(lambda o: net.apply(params, o))(state.obs))
+  assert (q.argmax(-1) == 0).all(), q
