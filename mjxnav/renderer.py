@@ -608,8 +608,8 @@ class Renderer:
         the columns method with one wall layer, planes and directional lights) or
         'auto', the default ('pallas' where the scene allows it and the default
         backend is a GPU: the same frames, 1.9-2.6x as fast at 8-32k envs on an
-        H200, docs/PERFORMANCE.md). Depth,
-        segmentation and LIDAR are the same either way.
+        H200, docs/PERFORMANCE.md). Depth, segmentation and LIDAR are the same
+        either way.
 
     Raises:
       ConfigError: bad arguments. UnknownNameError: unknown camera or body names.
