@@ -88,6 +88,9 @@ def main(argv=None):
   p.add_argument('--set', action='append', default=[], help='extra DQNConfig overrides')
   p.add_argument('--meta-set', action='append', default=[], help='meta DQNConfig overrides')
   p.add_argument('--env-set', action='append', default=[], help='env overrides (low-level)')
+  p.add_argument('--meta-eval-from-start', action='store_true',
+                 help="the meta-policy's periodic evaluations (which keep the best checkpoint) "
+                      "start at the course's start, as the table's do, not at random points")
   p.add_argument('--no-single', action='store_true', help='skip the compound-trained policy')
   p.add_argument('--low-runs', nargs='+', choices=['pi1', 'pi2', 'single'],
                  help='which low-level trainings the low stage runs (default: all); lets the '
@@ -156,6 +159,11 @@ def main(argv=None):
     t0 = time.perf_counter()
     meta = hier.build_meta_env(cfg['compound'], low_dirs, cfg['n_steps'],
                                env_kwargs={'random_start_fraction': 0.9, **image})
+    eval_kwargs = {'random_start_fraction': 0.0} if args.meta_eval_from_start else {}
+    eval_meta = (hier.build_meta_env(cfg['compound'], low_dirs, cfg['n_steps'],
+                                     env_kwargs={**image, **eval_kwargs})
+                 if eval_kwargs else None)
+    meta.spec['eval_env_kwargs'] = eval_kwargs
     meta_eval = cfg.get('meta_eval_every', max(meta_steps // 10, cfg['meta_envs']))
     mcommon = [f'num_envs={cfg["meta_envs"]}', f'eval_every={meta_eval}',
                *cfg['dqn'], *cfg.get('meta_dqn', []), 'discount_mode=smdp', f'seed={100 * args.seed}',
@@ -166,7 +174,8 @@ def main(argv=None):
                 f'burn_in={min(50_000, meta_steps // 10)}',
                 f'epsilon_decay_steps={meta_steps // 3}']
     res = runner.train(meta, out_dir=meta_dir, resume=True,
-                       overrides=[f'total_steps={meta_steps}', *mcommon], time_limit_s=limit)
+                       overrides=[f'total_steps={meta_steps}', *mcommon], time_limit_s=limit,
+                       eval_env=eval_meta)
     with open(os.path.join(meta_dir, 'meta_env.json'), 'w') as f:
       json.dump(meta.spec, f, indent=1)
     stamp('train_meta', t0, env_steps=res.env_steps, best=res.best, last_eval=res.last_eval)

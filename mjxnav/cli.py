@@ -29,12 +29,20 @@ def _env_options(p):
                  help='override an env config field (repeatable), e.g. --env-set course_seed=3')
 
 
-def _parse_env_overrides(items):
+def _eval_env_option(p):
+  p.add_argument('--eval-env-set', metavar='KEY=VALUE', action='append', default=[],
+                 help='override an env config field for the periodic evaluations only '
+                      '(repeatable; on top of --env-set), which pick the best checkpoint: '
+                      'e.g. --eval-env-set random_start_fraction=0 keeps the best from the '
+                      "course's start")
+
+
+def _parse_env_overrides(items, flag='--env-set'):
   from mjxnav.errors import ConfigError
   out = {}
   for item in items:
     if '=' not in item:
-      raise ConfigError(f'--env-set {item!r} is not KEY=VALUE')
+      raise ConfigError(f'{flag} {item!r} is not KEY=VALUE')
     k, v = item.split('=', 1)
     for conv in (int, float):
       try:
@@ -128,11 +136,13 @@ def cmd_train(args):
   _maybe_distributed(args)
   from mjxnav import envs, runner
   envs.spec(args.env)  # unknown names fail before anything compiles
+  env_kwargs = _parse_env_overrides(args.env_set)
+  eval_kwargs = _parse_env_overrides(args.eval_env_set, '--eval-env-set')
+  eval_env = envs.make(args.env, **{**env_kwargs, **eval_kwargs}) if eval_kwargs else None
   res = runner.train(args.env, out_dir=args.out, resume=args.resume,
-                     overrides=_train_overrides(args),
-                     env_kwargs=_parse_env_overrides(args.env_set),
+                     overrides=_train_overrides(args), env_kwargs=env_kwargs,
                      progress=not args.no_progress, time_limit_s=_time_limit(args),
-                     log=_log)
+                     log=_log, eval_env=eval_env)
   _report_training(res)
 
 
@@ -209,7 +219,11 @@ def cmd_train_meta(args):
   envs.spec(args.env)
   _positive('--n-steps', args.n_steps)
   env_kwargs = _parse_env_overrides(args.env_set)
+  eval_kwargs = _parse_env_overrides(args.eval_env_set, '--eval-env-set')
   meta = hier.build_meta_env(args.env, args.low, args.n_steps, env_kwargs)
+  eval_meta = (hier.build_meta_env(args.env, args.low, args.n_steps, {**env_kwargs, **eval_kwargs})
+               if eval_kwargs else None)
+  meta.spec['eval_env_kwargs'] = eval_kwargs
   out = Path(args.out)
   spec_path = out / 'meta_env.json'
   if args.resume and spec_path.exists():
@@ -221,7 +235,7 @@ def cmd_train_meta(args):
   overrides = [f'discount_mode={args.discount}'] + _train_overrides(args)
   res = runner.train(meta, out_dir=out, resume=args.resume, overrides=overrides,
                      progress=not args.no_progress, time_limit_s=_time_limit(args),
-                     log=_log)
+                     log=_log, eval_env=eval_meta)
   spec_path.write_text(json.dumps(meta.spec, indent=1))
   _report_training(res)
 
@@ -349,6 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  '--resume continues.')
   _add_env(s)
   _env_options(s)
+  _eval_env_option(s)
   s.add_argument('--out', required=True, help='run directory (checkpoints, metrics.jsonl, tb/)')
   s.add_argument('--steps', type=int, help='total env steps (default: DQNConfig.total_steps)')
   s.add_argument('--num-envs', type=int, help='parallel envs')
@@ -376,6 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  'policies from the camera image and runs it for N steps.')
   _add_env(s)
   _env_options(s)
+  _eval_env_option(s)
   s.add_argument('--low', nargs='+', required=True,
                  help='low-level policies: DQN run directories, or names the env offers '
                       '(hexapod gaits: fast high; turtlebot-dynamic: drive yield)')

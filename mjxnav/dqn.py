@@ -665,7 +665,7 @@ class Trainer:
     return int(it) * self.config.num_envs
 
 
-def make_train(env, config: DQNConfig, mesh=None) -> Trainer:
+def make_train(env, config: DQNConfig, mesh=None, eval_env=None) -> Trainer:
   """Builds the jitted training functions for `env` (raw, unbatched, discrete).
 
   The env is wrapped here with `wrap_for_training(env, episode_length)`; pass it
@@ -676,11 +676,15 @@ def make_train(env, config: DQNConfig, mesh=None) -> Trainer:
     config: `DQNConfig`.
     mesh: the devices to train on: a one-axis `jax.sharding.Mesh` with axis
       `distributed.AXIS` (default `distributed.make_mesh()`: every device).
+    eval_env: the env `Trainer.evaluate` plays (raw, unwrapped; default `env`), e.g.
+      the training env without its random starts, so that the best checkpoint is the
+      best at the task evaluated later. Same observations and actions as `env`.
   Returns:
     `Trainer`.
   Raises:
     ConfigError: the env does not fit the config (no `num_actions`, already wrapped,
-      no `info['duration']` for discount_mode='smdp', obs of another rank), or
+      no `info['duration']` for discount_mode='smdp', obs of another rank), an
+      `eval_env` whose observations or actions differ from `env`'s, or
       num_envs / batch_size do not divide by the number of devices.
   """
   cfg = config
@@ -709,7 +713,16 @@ def make_train(env, config: DQNConfig, mesh=None) -> Trainer:
   episode_length = cfg.episode_length or int(getattr(env, 'episode_length', 0) or 0) \
       or DEFAULT_EPISODE_LENGTH
   train_env = wrap_for_training(env, episode_length)
-  eval_env = EpisodeWrapper(env, episode_length, action_repeat=1)
+  if eval_env is not None:
+    eval_spec = jax.eval_shape(eval_env.reset, jax.random.PRNGKey(0))
+    if (getattr(eval_env, 'num_actions', None) != num_actions
+        or eval_spec.obs.shape != raw_spec.obs.shape or eval_spec.obs.dtype != raw_spec.obs.dtype):
+      raise ConfigError(
+          f'eval_env must match the training env: {num_actions} actions and obs '
+          f'{raw_spec.obs.dtype}{tuple(raw_spec.obs.shape)}; it has '
+          f'{getattr(eval_env, "num_actions", None)} and '
+          f'{eval_spec.obs.dtype}{tuple(eval_spec.obs.shape)}')
+  eval_env = EpisodeWrapper(env if eval_env is None else eval_env, episode_length, action_repeat=1)
   replay_size = cfg.resolved_replay_size()
   mesh = mesh if mesh is not None else distributed.make_mesh()
   if tuple(mesh.axis_names) != (AXIS,):

@@ -334,10 +334,18 @@ class EvalResult:
     z = 1.96
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     width = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    ok = s > 0
+    prog = self.end_progress[:first] if first else self.end_progress
+    # Where the return comes from: the paper's reward pays per step driven, so a long
+    # failed episode can score near a success; these split it (None: no such episode,
+    # or an env without progress).
     return {'episodes': n, 'return_mean': float(r.mean()), 'return_ci95': float(half),
             'success_rate': float(p), 'success_ci95_lo': float(max(centre - width, 0.0)),
             'success_ci95_hi': float(min(centre + width, 1.0)),
-            'length_mean': float((self.length[:first] if first else self.length).mean())}
+            'length_mean': float((self.length[:first] if first else self.length).mean()),
+            'return_mean_success': float(r[ok].mean()) if ok.any() else None,
+            'return_mean_failure': float(r[~ok].mean()) if (~ok).any() else None,
+            'progress_mean': float(np.mean(prog)) if np.isfinite(prog).all() else None}
 
 
 def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_episodes: int,

@@ -269,7 +269,7 @@ def train(env, config: dqn.DQNConfig | None = None,
           progress: bool = True,
           callback: Callable[[dict, dqn.TrainState], None] | None = None,
           time_limit_s: float | None = None, mesh=None,
-          log: Callable[[str], None] | None = None) -> TrainResult:
+          log: Callable[[str], None] | None = None, eval_env=None) -> TrainResult:
   """Trains a DQN on `env`, logging, evaluating and checkpointing into `out_dir`.
 
   Args:
@@ -288,6 +288,8 @@ def train(env, config: dqn.DQNConfig | None = None,
       that ends past this many seconds of wall time; `resume` continues.
     mesh: the devices (`dqn.make_train`; default every device).
     log: called with one-line notes (which checkpoint a resume starts from).
+    eval_env: the env the periodic evaluations play, which pick the best checkpoint
+      (raw, unwrapped; default the training env; `dqn.make_train`).
   Returns:
     `TrainResult` (the final `TrainState`, counters, last and best eval).
   Raises:
@@ -307,7 +309,7 @@ def train(env, config: dqn.DQNConfig | None = None,
   env_obj, env_name = _make_env(env, env_kwargs)
   distributed.check_same({'config': config_lib.to_dict(cfg), 'env': env_name,
                           'env_kwargs': dict(env_kwargs or {}), 'resume': bool(resume)})
-  trainer = dqn.make_train(env_obj, cfg, mesh)
+  trainer = dqn.make_train(env_obj, cfg, mesh, eval_env=eval_env)
   env_meta = _env_meta(trainer, env_name, dict(env_kwargs or {}))
   env_meta.update(num_devices=trainer.num_devices, num_processes=jax.process_count())
   primary = distributed.is_primary()

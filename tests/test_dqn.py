@@ -200,6 +200,20 @@ def test_overrides_and_env_checks():
                    dqn.DQNConfig(**PROBE))
 
 
+def test_eval_env_is_what_the_evaluations_play():
+  """`eval_env` replaces the training env in `Trainer.evaluate` only: probe-constant
+  pays 1 in its one step, probe-continuing 1 per step until the 8-step limit."""
+  train_env, eval_env = mjxnav.make('probe-constant'), mjxnav.make('probe-continuing')
+  cfg = dqn.DQNConfig(**PROBE)
+  for env, expected in ((None, 1.0), (eval_env, 8.0)):
+    trainer = dqn.make_train(train_env, cfg, eval_env=env)
+    ts = trainer.init(jax.random.PRNGKey(0))
+    ev = jax.device_get(trainer.evaluate(ts.params, jax.random.PRNGKey(1), 4))
+    assert float(ev['return_mean']) == expected
+  with pytest.raises(ConfigError, match='eval_env must match the training env: 1 actions'):
+    dqn.make_train(train_env, cfg, eval_env=mjxnav.make('probe-action-reward'))
+
+
 # ----------------------------------------------------------------- probe learning
 
 def _train(env, chunks, **overrides):

@@ -220,13 +220,19 @@ def test_bad_meta_configs():
 
 def test_summary_intervals_by_hand():
   r = hier.EvalResult('x', np.array([1.0, 2.0, 3.0, 4.0]), np.array([1.0, 0.0, 1.0, 1.0]),
-                      np.ones(4), np.zeros(4), np.zeros((4, 2)), np.zeros(4), np.zeros(4, np.int32),
+                      np.ones(4), np.zeros(4), np.zeros((4, 2)), np.array([1.0, 0.5, 1.0, 1.0]),
+                      np.zeros(4, np.int32),
                       np.zeros((1, 1, 2)), np.zeros((1, 1)), np.zeros((1, 1)))
   s = r.summary()
   assert s['return_mean'] == 2.5
   assert s['return_ci95'] == pytest.approx(1.96 * np.std([1, 2, 3, 4], ddof=1) / 2)
   assert s['success_rate'] == 0.75
   assert 0.3 < s['success_ci95_lo'] < 0.75 < s['success_ci95_hi'] <= 1.0
+  assert s['return_mean_success'] == pytest.approx(8 / 3)  # episodes 0, 2, 3
+  assert s['return_mean_failure'] == 2.0
+  assert s['progress_mean'] == pytest.approx(3.5 / 4)
+  assert r.summary(first=2)['return_mean_failure'] == 2.0
+  assert r.summary(first=1)['return_mean_failure'] is None  # no failure among them
 
 
 def test_meta_dqn_learns_to_pick_the_right_policy_per_region(probe_meta):

@@ -15,6 +15,11 @@
 #   part fused: the fused Pallas shading kernel against the XLA shading -> $OUT/fused.tgz
 #   part smalln: a meta-policy trained at a short meta-step (NM, default 2) over the
 #              shipped pi1, pi2, against the sight switcher -> $OUT/meta.tgz table.tgz
+#   part confirm: the fused kernel at its default against per-pixel mjx.ray in one
+#              benchmark run, and its block-size variants -> $OUT/confirm.tgz
+#   part shipped: the shipped meta-policy, sight switcher and single policy at N = 1
+#              over EVAL_EPS episodes, then twice more with deterministic GPU ops
+#              -> $OUT/shipped.tgz
 source experiments/gpu/session1.sh none
 R=${R:-runs/repro}
 mkdir -p $R
@@ -78,13 +83,14 @@ case ${1:?part} in
      TABLE_BY=${REST_S:-580} meta_table 1.0 ;;
   smalln) # the meta-policy at N = NM (default 2) over the shipped pi1 and pi2, for
      # META_MIN (2.5) minutes, evaluated every META_EVAL meta-steps (FLIP=1: with mirrored
-     # replay, augment_hflip=0,1); then at that N the
+     # replay, augment_hflip=0,1; FROM_START=1: those evaluations, which keep the best
+     # checkpoint, start at the course's start as the table's do); then at that N the
      # table and the held-out layouts without a single policy, then the N sweep
      # (SWEEP_NS, default 1 2 10); the table stage stops at REST_S (580) s
      for p in pi1 pi2; do [[ -d $R/$p ]] || cp -r mjxnav/assets/turtlebot/$p $R/; done
      REP_ARGS="${REP_ARGS:-} --no-single --n-steps ${NM:-2} --sweep ${SWEEP_NS:-1 2 10}"
      rep --stages meta --minutes-per-policy ${META_MIN:-2.5} --meta-set eval_every=${META_EVAL:-300000} \
-       ${FLIP:+--meta-set augment_hflip=0,1}
+       ${FLIP:+--meta-set augment_hflip=0,1} ${FROM_START:+--meta-eval-from-start}
      pack meta
      TAILN=40 PY_TIMEOUT=$((${REST_S:-580} - SECONDS)) rep --stages table
      tar czf $OUT/table.tgz -C $R table timings.json ;;
@@ -135,6 +141,27 @@ case ${1:?part} in
          --env-set render_shading=$sh --json $D/bench_train_$sh.json 2>&1 | tail -3
      done
      tar czf $OUT/fused.tgz -C /tmp fused ;;
+  confirm) # the fused kernel's tests, its variants against the XLA shading, and the
+     # benchmark at the default shading (the kernel on a GPU) against mjx.ray
+     D=/tmp/confirm; mkdir -p $D
+     JAX_PLATFORMS=cuda timeout ${TEST_S:-90} python3 -m pytest -q -p no:cacheprovider \
+       tests/test_renderer.py -k fused 2>&1 | tail -4 | tee $D/tests.txt
+     timeout ${PROF_S:-200} python3 experiments/render_profile.py --num-envs ${PROF_ENVS:-8192 32768} \
+       --variants full fused fused_rows4 fused_rows16 fused_warps2 fused_channels \
+       --repeats 10 --json $D/render_profile.json 2>&1 | grep -v "kB/frame" | tail -30
+     timeout ${BENCH_S:-240} python3 -m mjxnav.cli bench --env turtlebot-compound \
+       --num-envs ${BENCH_ENVS:-8192 32768} --sections physics env render --json $D/bench.json 2>&1 | tail -14
+     tar czf $OUT/confirm.tgz -C /tmp confirm ;;
+  shipped) # the shipped seed-3 meta-policy (N = 2) evaluated at N = 1 against the sight
+     # switcher and the shipped single policy: once, then twice with deterministic ops
+     D=/tmp/shipped; mkdir -p $D
+     ev() { timeout ${EVAL_S:-200} python3 -m mjxnav.cli eval-table --env turtlebot-compound \
+       --meta mjxnav/assets/turtlebot/meta_n2 --single mjxnav/assets/turtlebot/single \
+       --n-steps 1 --policies learned sight single --no-video "$@" 2>&1 | tail -12; }
+     ev --episodes ${EVAL_EPS:-4000} --seed 2 --out $D/n1
+     for k in 1 2; do XLA_FLAGS=--xla_gpu_deterministic_ops=true \
+       ev --episodes ${DET_EPS:-1000} --seed 0 --out $D/n1_det$k; done
+     tar czf $OUT/shipped.tgz -C /tmp shipped ;;
   perf) # the renderer's variants (and, if an earlier renderer.py was copied to
      # experiments/_baseline_renderer.py for the call, that version's in the same run),
      # the benchmark's physics/env/render sections, and (unless TRAIN=0) training at
