@@ -144,10 +144,10 @@ case ${1:?part} in
   confirm) # the fused kernel's tests, its variants against the XLA shading, and the
      # benchmark at the default shading (the kernel on a GPU) against mjx.ray
      D=/tmp/confirm; mkdir -p $D
-     JAX_PLATFORMS=cuda timeout ${TEST_S:-90} python3 -m pytest -q -p no:cacheprovider \
+     [[ ${TEST_S:-90} == 0 ]] || JAX_PLATFORMS=cuda timeout ${TEST_S:-90} python3 -m pytest -q -p no:cacheprovider \
        tests/test_renderer.py -k fused 2>&1 | tail -4 | tee $D/tests.txt
      timeout ${PROF_S:-200} python3 experiments/render_profile.py --num-envs ${PROF_ENVS:-8192 32768} \
-       --variants full fused fused_rows4 fused_rows16 fused_warps2 fused_channels \
+       --variants ${VARIANTS:-full fused fused_rows4 fused_rows16 fused_warps2 fused_channels} \
        --repeats 10 --json $D/render_profile.json 2>&1 | grep -v "kB/frame" | tail -30
      timeout ${BENCH_S:-240} python3 -m mjxnav.cli bench --env turtlebot-compound \
        --num-envs ${BENCH_ENVS:-8192 32768} --sections physics env render --json $D/bench.json 2>&1 | tail -14
