@@ -178,6 +178,10 @@ class DQNConfig:
   num_seeds: int = 1
   eval_every: int = 500_000
   eval_episodes: int = 256
+  # What makes an evaluation the best so far (checkpoints/best): 'success' ranks by
+  # success rate, then mean return; 'return' by mean return, then success rate. The
+  # return also ranks how far the failed episodes got (docs/RESULTS.md).
+  best_by: Literal['success', 'return'] = 'success'
   checkpoint_every: int = 1_000_000
   keep_checkpoints: int = 3
   save_replay: bool = False
@@ -212,6 +216,8 @@ class DQNConfig:
     need(0.0 <= self.discount <= 1.0, f'discount must be in [0, 1], got {self.discount}')
     need(self.compute_dtype in ('float32', 'bfloat16'),
          f"compute_dtype must be 'float32' or 'bfloat16', got {self.compute_dtype!r}")
+    need(self.best_by in ('success', 'return'),
+         f"best_by must be 'success' or 'return', got {self.best_by!r}")
     need(self.discount_mode in ('step', 'smdp'),
          f"discount_mode must be 'step' or 'smdp', got {self.discount_mode!r}")
     for name in ('epsilon_start', 'epsilon_end'):

@@ -10,7 +10,8 @@
     OUT/metrics.jsonl            one JSON line per chunk (train/*, eval/* when evaluated)
     OUT/tb/                      the same scalars for TensorBoard (tensorboardX)
     OUT/checkpoints/last/STEP/   the last `keep_checkpoints` saves (STEP = env steps)
-    OUT/checkpoints/best/STEP/   the best so far by eval success rate, then return
+    OUT/checkpoints/best/STEP/   the best eval so far (`DQNConfig.best_by`: success rate, then
+                                 return; or return, then success rate)
 
 Each checkpoint holds `meta` (JSON: config, env name, obs shape/dtype, num_actions,
 counters, eval results), `params` (the online params) and, in `last`, `state`:
@@ -360,7 +361,7 @@ def train(env, config: dqn.DQNConfig | None = None,
   # A crash between a best save and the next `last` save leaves a best checkpoint newer
   # than the restored step. Keep it (it is a finished, evaluated policy) and compare
   # against it, so a rerun neither forgets it nor saves over its step.
-  best = _better(best, _latest_best(best_mngr))
+  best = _better(best, _latest_best(best_mngr), cfg.best_by)
 
   # Logs: process 0 only (the metrics are the same, aggregated over all devices).
   writer, jsonl = _NullWriter(), _NullWriter()
@@ -419,7 +420,8 @@ def train(env, config: dqn.DQNConfig | None = None,
           last_eval_step = env_steps
           succ = np.asarray(ev['success_rate'], np.float64).reshape(-1)
           ret = np.asarray(ev['return_mean'], np.float64).reshape(-1)
-          seed = int(np.lexsort((ret, succ))[-1])
+          # np.lexsort sorts by its last key first.
+          seed = int(np.lexsort((ret, succ) if cfg.best_by == 'success' else (succ, ret))[-1])
           last_eval = {k: _mean(v) for k, v in ev.items()}
           for k, v in last_eval.items():
             record[f'eval/{k}'] = v
@@ -428,8 +430,7 @@ def train(env, config: dqn.DQNConfig | None = None,
             record['eval/return_per_seed'] = ret.tolist()
           cand = {'success_rate': float(succ[seed]), 'return_mean': float(ret[seed]),
                   'env_steps': env_steps, 'seed': seed}
-          if best is None or (cand['success_rate'], cand['return_mean']) > (
-              best['success_rate'], best['return_mean']):
+          if _better(best, cand, cfg.best_by) is cand:
             best = cand
             meta = {'format': FORMAT_VERSION, **env_meta, 'config': config_lib.to_dict(cfg),
                     'env_steps': env_steps, 'best': best, 'eval': last_eval}
@@ -472,11 +473,14 @@ def train(env, config: dqn.DQNConfig | None = None,
                      restored_step=restored_step)
 
 
-def _better(a: dict | None, b: dict | None) -> dict | None:
-  """The better of two `best` records, by (success rate, return)."""
+def _better(a: dict | None, b: dict | None, best_by: str = 'success') -> dict | None:
+  """The better of two `best` records (`DQNConfig.best_by`); `a` on a tie."""
   if a is None or b is None:
     return a or b
-  key = lambda r: (r['success_rate'], r['return_mean'])
+  if best_by == 'success':
+    key = lambda r: (r['success_rate'], r['return_mean'])
+  else:
+    key = lambda r: (r['return_mean'], r['success_rate'])
   return b if key(b) > key(a) else a
 
 

@@ -177,7 +177,7 @@ def test_linear_epsilon_schedule():
     dict(conv_features=(8, 8), conv_kernels=(3, 3, 3)), dict(num_seeds=0),
     dict(episode_length=0), dict(eval_episodes=0), dict(max_grad_norm=-1.0),
     dict(iterations_per_chunk=0), dict(total_steps=1.5), dict(reward_scale=0.0),
-    dict(augment_hflip=(0, 0, 1)), dict(augment_hflip=(1, 2)),
+    dict(augment_hflip=(0, 0, 1)), dict(augment_hflip=(1, 2)), dict(best_by='reward'),
 ])
 def test_bad_config_raises(bad):
   with pytest.raises(ConfigError):

@@ -187,6 +187,20 @@ def test_load_policy_errors(straight, tmp_path):
     runner.evaluate_policy('probe-constant', out, 4)
 
 
+def test_best_by_ranks_success_first_or_return_first():
+  # Hand-made evaluation records: (success, return) per evaluation, in order.
+  evals = [(0.5, 900.0), (0.75, 1000.0), (0.625, 1500.0), (0.75, 1200.0), (0.75, 1200.0)]
+  recs = [{'success_rate': s, 'return_mean': r, 'env_steps': i} for i, (s, r) in
+          enumerate(evals)]
+  def fold(best_by):
+    best = None
+    for r in recs:
+      best = runner._better(best, r, best_by)
+    return best['env_steps']
+  assert fold('success') == 3   # 0.75 three times; the highest return of those; ties keep the first
+  assert fold('return') == 2    # 1500 outranks any success rate
+
+
 def test_several_seeds_run_and_load_the_best_seed(tmp_path):
   res = runner.train(ENV, out_dir=tmp_path, overrides=OV + ['total_steps=800',
                                                            'num_seeds=2'],
