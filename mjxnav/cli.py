@@ -138,11 +138,10 @@ def cmd_train(args):
   envs.spec(args.env)  # unknown names fail before anything compiles
   env_kwargs = _parse_env_overrides(args.env_set)
   eval_kwargs = _parse_env_overrides(args.eval_env_set, '--eval-env-set')
-  eval_env = envs.make(args.env, **{**env_kwargs, **eval_kwargs}) if eval_kwargs else None
   res = runner.train(args.env, out_dir=args.out, resume=args.resume,
                      overrides=_train_overrides(args), env_kwargs=env_kwargs,
                      progress=not args.no_progress, time_limit_s=_time_limit(args),
-                     log=_log, eval_env=eval_env)
+                     log=_log, eval_env_kwargs=eval_kwargs)
   _report_training(res)
 
 
@@ -173,8 +172,8 @@ def _report_training(res):
     print(f"last eval: return {ev['return_mean']:.1f} +- {ev['return_std']:.1f}, "
           f"success {100 * ev['success_rate']:.1f}%")
   if res.best:
-    print(f"best eval: success {100 * res.best['success_rate']:.1f}% at "
-          f"{res.best['env_steps']:,} env steps")
+    print(f"best eval: success {100 * res.best['success_rate']:.1f}%, return "
+          f"{res.best['return_mean']:.1f} at {res.best['env_steps']:,} env steps")
   print(f'checkpoints and logs: {res.out_dir}')
 
 

@@ -270,7 +270,8 @@ def train(env, config: dqn.DQNConfig | None = None,
           progress: bool = True,
           callback: Callable[[dict, dqn.TrainState], None] | None = None,
           time_limit_s: float | None = None, mesh=None,
-          log: Callable[[str], None] | None = None, eval_env=None) -> TrainResult:
+          log: Callable[[str], None] | None = None, eval_env=None,
+          eval_env_kwargs: dict | None = None) -> TrainResult:
   """Trains a DQN on `env`, logging, evaluating and checkpointing into `out_dir`.
 
   Args:
@@ -291,6 +292,9 @@ def train(env, config: dqn.DQNConfig | None = None,
     log: called with one-line notes (which checkpoint a resume starts from).
     eval_env: the env the periodic evaluations play, which pick the best checkpoint
       (raw, unwrapped; default the training env; `dqn.make_train`).
+    eval_env_kwargs: instead of `eval_env`, for an env given by name: overrides of
+      `env_kwargs` for the evaluations' env (e.g. `{'random_start_fraction': 0}`);
+      recorded in the checkpoints' meta.
   Returns:
     `TrainResult` (the final `TrainState`, counters, last and best eval).
   Raises:
@@ -308,10 +312,18 @@ def train(env, config: dqn.DQNConfig | None = None,
                       'continue, or choose another out_dir')
   cfg = resolve_config(out, resume and has_ckpt, config, overrides)
   env_obj, env_name = _make_env(env, env_kwargs)
+  if eval_env_kwargs:
+    if eval_env is not None:
+      raise ConfigError('give eval_env or eval_env_kwargs, not both')
+    if not isinstance(env, str):
+      raise ConfigError('eval_env_kwargs apply only to an env given by name; pass eval_env')
+    eval_env, _ = _make_env(env, {**(env_kwargs or {}), **eval_env_kwargs})
   distributed.check_same({'config': config_lib.to_dict(cfg), 'env': env_name,
                           'env_kwargs': dict(env_kwargs or {}), 'resume': bool(resume)})
   trainer = dqn.make_train(env_obj, cfg, mesh, eval_env=eval_env)
   env_meta = _env_meta(trainer, env_name, dict(env_kwargs or {}))
+  if eval_env_kwargs:
+    env_meta['eval_env_kwargs'] = dict(eval_env_kwargs)
   env_meta.update(num_devices=trainer.num_devices, num_processes=jax.process_count())
   primary = distributed.is_primary()
   out.mkdir(parents=True, exist_ok=True)

@@ -201,6 +201,21 @@ def test_best_by_ranks_success_first_or_return_first():
   assert fold('return') == 2    # 1500 outranks any success rate
 
 
+def test_eval_env_kwargs_are_recorded_and_checked(tmp_path):
+  with pytest.raises(ConfigError, match='not both'):
+    runner.train(ENV, out_dir=tmp_path / 'a', eval_env=mjxnav.make(ENV),
+                 eval_env_kwargs={'duration': (1, 1)}, overrides=OV, progress=False)
+  with pytest.raises(ConfigError, match='only to an env given by name'):
+    runner.train(mjxnav.make('probe-discount'), out_dir=tmp_path / 'b',
+                 eval_env_kwargs={'duration': (1, 1)}, overrides=OV, progress=False)
+  runner.train('probe-discount', out_dir=tmp_path / 'c', env_kwargs={'duration': (3, 1)},
+               eval_env_kwargs={'duration': (2, 1)}, overrides=OV + ['total_steps=800'],
+               progress=False)
+  _, meta = runner.load_policy(tmp_path / 'c')
+  assert meta['env_kwargs'] == {'duration': [3, 1]}
+  assert meta['eval_env_kwargs'] == {'duration': [2, 1]}
+
+
 def test_several_seeds_run_and_load_the_best_seed(tmp_path):
   res = runner.train(ENV, out_dir=tmp_path, overrides=OV + ['total_steps=800',
                                                            'num_seeds=2'],
