@@ -20,6 +20,8 @@
 #   part shipped: the shipped meta-policy, sight switcher and single policy at N = 1
 #              over EVAL_EPS episodes, then twice more with deterministic GPU ops
 #              -> $OUT/shipped.tgz
+#   part hexapod: the hexapod meta-policy over the fast and high gaits from its camera
+#              (HEX_MIN minutes), then its table over HEX_EPS episodes -> $OUT/hexapod.tgz
 source experiments/gpu/session1.sh none
 R=${R:-runs/repro}
 mkdir -p $R
@@ -152,6 +154,17 @@ case ${1:?part} in
      timeout ${BENCH_S:-240} python3 -m mjxnav.cli bench --env turtlebot-compound \
        --num-envs ${BENCH_ENVS:-8192 32768} --sections physics env render --json $D/bench.json 2>&1 | tail -14
      tar czf $OUT/confirm.tgz -C /tmp confirm ;;
+  hexapod) # the CPU run's settings (docs/RESULTS.md, Hexapod) scaled to HEX_ENVS envs
+     H=$R/hexapod; CAM="--env-set width=32 --env-set height=24"
+     py -m mjxnav.cli train-meta --env hexapod-terrain $CAM --low fast high --n-steps 10 \
+       --out $H/meta --num-envs ${HEX_ENVS:-512} --steps ${HEX_STEPS:-400000} \
+       --time-limit ${HEX_MIN:-3} --no-progress --set replay_size=200000 --set burn_in=5000 \
+       --set epsilon_decay_steps=${HEX_DECAY:-60000} --set batch_size=256 \
+       --set updates_per_iteration=4 --set learning_rate=0.0005 --set target_update_period=200 \
+       --set eval_episodes=256 --set eval_every=${HEX_EVAL:-40000} --set iterations_per_chunk=10
+     PY_TIMEOUT=${HEX_TABLE_S:-300} py -m mjxnav.cli eval-table --env hexapod-terrain $CAM \
+       --meta $H/meta --episodes ${HEX_EPS:-1000} --out $H/table
+     tar czf $OUT/hexapod.tgz -C $R --exclude=hexapod/meta/checkpoints/last --exclude=hexapod/meta/tb hexapod ;;
   shipped) # the shipped seed-3 meta-policy (N = 2) evaluated at N = 1 against the sight
      # switcher and the shipped single policy: once, then twice with deterministic ops
      D=/tmp/shipped; mkdir -p $D
