@@ -163,7 +163,7 @@ case ${1:?part} in
        --set updates_per_iteration=4 --set learning_rate=0.0005 --set target_update_period=200 \
        --set eval_episodes=256 --set eval_every=${HEX_EVAL:-40000} --set iterations_per_chunk=10
      PY_TIMEOUT=${HEX_TABLE_S:-300} py -m mjxnav.cli eval-table --env hexapod-terrain $CAM \
-       --meta $H/meta --episodes ${HEX_EPS:-1000} --out $H/table
+       --meta $H/meta --episodes ${HEX_EPS:-1000} --no-video --out $H/table
      tar czf $OUT/hexapod.tgz -C $R --exclude=hexapod/meta/checkpoints/last --exclude=hexapod/meta/tb hexapod ;;
   shipped) # the shipped seed-3 meta-policy (N = 2) evaluated at N = 1 against the sight
      # switcher and the shipped single policy: once, then twice with deterministic ops
