@@ -205,7 +205,8 @@ EPISODE_FIELDS = ('returns', 'success', 'length', 'collision', 'end_xy', 'end_pr
 
 def write_episodes(results, path) -> Path:
   """Every episode's outcome, for analyses the table does not make (e.g. paired
-  comparisons: episode i starts from the same key under every policy). `policies`
+  comparisons: episode i starts from the same key under every policy; within one
+  call only, as another batch rounds differently and physics trajectories part). `policies`
   (S,) names the rows; each field is (S, E, ...) as in `hier.EvalResult`."""
   np.savez_compressed(path, policies=np.array(list(results)),
                       **{f: np.stack([getattr(r, f) for r in results.values()])

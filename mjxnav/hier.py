@@ -502,6 +502,8 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh):
   episodes i, in one jitted call with the episodes split over the devices of `mesh`
   (default: every device; `shard_map`). Episode i gets key i of
   `split(key, num_episodes)` whatever the device count; every combo plays the same keys.
+  Outcomes repeat for the same combos and episode count; with other combos the batch
+  differs, float rounding with it, and physics episodes from the same key part.
   """
   from jax.sharding import NamedSharding, PartitionSpec as P
   from mjxnav import distributed
