@@ -310,13 +310,13 @@ def train(env, config: dqn.DQNConfig | None = None,
   if not resume and (has_ckpt or _latest_meta(best_dir) is not None):
     raise ConfigError(f'{out} already holds checkpoints; pass resume=True (--resume) to '
                       'continue, or choose another out_dir')
+  if eval_env_kwargs and eval_env is not None:
+    raise ConfigError('give eval_env or eval_env_kwargs, not both')
+  if eval_env_kwargs and not isinstance(env, str):
+    raise ConfigError('eval_env_kwargs apply only to an env given by name; pass eval_env')
   cfg = resolve_config(out, resume and has_ckpt, config, overrides)
   env_obj, env_name = _make_env(env, env_kwargs)
   if eval_env_kwargs:
-    if eval_env is not None:
-      raise ConfigError('give eval_env or eval_env_kwargs, not both')
-    if not isinstance(env, str):
-      raise ConfigError('eval_env_kwargs apply only to an env given by name; pass eval_env')
     eval_env, _ = _make_env(env, {**(env_kwargs or {}), **eval_env_kwargs})
   distributed.check_same({'config': config_lib.to_dict(cfg), 'env': env_name,
                           'env_kwargs': dict(env_kwargs or {}), 'resume': bool(resume)})
@@ -432,8 +432,9 @@ def train(env, config: dqn.DQNConfig | None = None,
           last_eval_step = env_steps
           succ = np.asarray(ev['success_rate'], np.float64).reshape(-1)
           ret = np.asarray(ev['return_mean'], np.float64).reshape(-1)
-          # np.lexsort sorts by its last key first.
-          seed = int(np.lexsort((ret, succ) if cfg.best_by == 'success' else (succ, ret))[-1])
+          # The best seed; on a tie the last, as before.
+          seed = max(reversed(range(len(succ))),
+                     key=lambda i: _rank(cfg.best_by, succ[i], ret[i]))
           last_eval = {k: _mean(v) for k, v in ev.items()}
           for k, v in last_eval.items():
             record[f'eval/{k}'] = v
@@ -485,14 +486,18 @@ def train(env, config: dqn.DQNConfig | None = None,
                      restored_step=restored_step)
 
 
-def _better(a: dict | None, b: dict | None, best_by: str = 'success') -> dict | None:
-  """The better of two `best` records (`DQNConfig.best_by`); `a` on a tie."""
+def _rank(best_by: str, success_rate: float, return_mean: float) -> tuple[float, float]:
+  """What an evaluation is ranked by (`DQNConfig.best_by`), the larger the better."""
+  if best_by == 'success':
+    return (success_rate, return_mean)
+  return (return_mean, success_rate)
+
+
+def _better(a: dict | None, b: dict | None, best_by: str) -> dict | None:
+  """The better of two `best` records (`_rank`); `a` on a tie."""
   if a is None or b is None:
     return a or b
-  if best_by == 'success':
-    key = lambda r: (r['success_rate'], r['return_mean'])
-  else:
-    key = lambda r: (r['return_mean'], r['success_rate'])
+  key = lambda r: _rank(best_by, r['success_rate'], r['return_mean'])
   return b if key(b) > key(a) else a
 
 

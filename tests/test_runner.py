@@ -201,7 +201,13 @@ def test_best_by_ranks_success_first_or_return_first():
   assert fold('return') == 2    # 1500 outranks any success rate
 
 
-def test_eval_env_kwargs_are_recorded_and_checked(tmp_path):
+def test_eval_env_kwargs_are_recorded_and_checked(tmp_path, monkeypatch):
+  from mjxnav import dqn
+  make_train, seen = dqn.make_train, {}
+  def spy(env, cfg, mesh=None, eval_env=None):
+    seen['eval_duration'] = eval_env.duration
+    return make_train(env, cfg, mesh, eval_env=eval_env)
+  monkeypatch.setattr(dqn, 'make_train', spy)
   with pytest.raises(ConfigError, match='not both'):
     runner.train(ENV, out_dir=tmp_path / 'a', eval_env=mjxnav.make(ENV),
                  eval_env_kwargs={'duration': (1, 1)}, overrides=OV, progress=False)
@@ -211,6 +217,7 @@ def test_eval_env_kwargs_are_recorded_and_checked(tmp_path):
   runner.train('probe-discount', out_dir=tmp_path / 'c', env_kwargs={'duration': (3, 1)},
                eval_env_kwargs={'duration': (2, 1)}, overrides=OV + ['total_steps=800'],
                progress=False)
+  assert seen['eval_duration'] == (2, 1)   # the evaluations play the overridden env
   _, meta = runner.load_policy(tmp_path / 'c')
   assert meta['env_kwargs'] == {'duration': [3, 1]}
   assert meta['eval_env_kwargs'] == {'duration': [2, 1]}
