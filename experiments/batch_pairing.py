@@ -1,9 +1,11 @@
 """Does an episode's outcome depend on which other rows share the evaluation?
 
-The sight switcher alone, then beside pi1 (a batch twice the size), 8 episodes from the
-same keys at N = 2, 120 meta-steps. Prints each episode's return under both and the
-first low-level step where its position differs. On the CPU (2026-12-20) they part:
-1e-8 to 1e-4 m within 44 steps, up to 2.2 m later (docs/RESULTS.md).
+The sight switcher alone, then beside pi1, 8 episodes from the same keys at N = 2, 120
+meta-steps. Prints each episode's return under both and the first low-level step where
+its position differs. When the evaluator vmapped rows and episodes together (a batch
+twice the size beside pi1) they parted on the CPU (2026-12-20): 1e-8 to 1e-4 m within 44
+steps, up to 2.2 m later (docs/RESULTS.md). Rows now run one after another, each as a
+batch of its own episodes, and the two agree exactly.
 
 Then the physics alone: vmapped `mjx.step` of the same Turtlebot states, 5 steps at a
 constant control, in batches of 1, 8 and 64, at the model's solver tolerance and at 0

@@ -436,8 +436,9 @@ def build_parser() -> argparse.ArgumentParser:
                  help='also evaluate every selector on these layouts of the course '
                       '(course_seed; e.g. layouts no policy trained on)')
   s.add_argument('--policies', nargs='+', metavar='NAME',
-                 help='only these rows (fewer is faster): learned, region, ahead, sight, '
-                      'single, and each low-level policy by name (pi1, pi2, ...)')
+                 help='only these rows (fewer is faster; each plays the episodes it plays in '
+                      'the full table): learned, region, ahead, sight, single, and each '
+                      'low-level policy by name (pi1, pi2, ...)')
   s.add_argument('--no-video', action='store_true')
   s.add_argument('--out', required=True, help='output directory')
   s.set_defaults(fn=cmd_eval_table)

@@ -55,8 +55,8 @@ def short_name(selector: str) -> str:
 
 def keep_policies(selectors: dict, policies: Sequence[str] | None) -> dict:
   """The selectors named in `policies` (short names), in the table's order; all of
-  them for None. An evaluation's cost grows with its selectors (every one is a branch
-  of one vmapped switch), so a subset is cheaper."""
+  them for None. The rows run one after another, so a subset is cheaper, and a kept
+  row plays the same episodes as in the full table (`hier.make_evaluator`)."""
   if policies is None:
     return selectors
   by_short = {short_name(k): k for k in selectors}
@@ -178,6 +178,12 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
             'low': list(low), 'single': single, 'meta_dir': meta_dir,
             'wall_s_incl_compile': wall, 'device': str(jax.devices()[0]),
             'results': summary}
+  if LEARNED in results and len(results) > 1:
+    # Every row plays the same episodes, so the learned row's lead over each other row
+    # has an interval of its own, tighter than the two rows' intervals side by side.
+    record['paired'] = {name: hier.paired_difference(results[LEARNED], r)
+                        for name, r in results.items() if name != LEARNED}
+    table += '\n\n' + hier.format_paired(results, LEARNED)
   course = getattr(meta.env, 'course', None)
   ends = hasattr(course, 'region_spans')  # courses with blocks along a path
   if ends:
@@ -205,9 +211,9 @@ EPISODE_FIELDS = ('returns', 'success', 'length', 'collision', 'end_xy', 'end_pr
 
 def write_episodes(results, path) -> Path:
   """Every episode's outcome, for analyses the table does not make (e.g. paired
-  comparisons: episode i starts from the same key under every policy; within one
-  call only, as another batch rounds differently and physics trajectories part). `policies`
-  (S,) names the rows; each field is (S, E, ...) as in `hier.EvalResult`."""
+  comparisons: episode i starts from the same key under every policy, and a row's
+  episodes do not depend on the other rows evaluated with it). `policies` (S,) names
+  the rows; each field is (S, E, ...) as in `hier.EvalResult`."""
   np.savez_compressed(path, policies=np.array(list(results)),
                       **{f: np.stack([getattr(r, f) for r in results.values()])
                          for f in EPISODE_FIELDS})

@@ -355,7 +355,8 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
   Every selector plays `num_episodes` fresh episodes (vmapped) of at most
   `max_meta_steps` meta-steps (default: the meta-env's episode length). The episodes
   are split over the devices of `mesh` (default: every device; `shard_map`), episode
-  i from key i of `split(key, num_episodes)` whatever the device count.
+  i from key i of `split(key, num_episodes)` whatever the device count. Selectors run
+  one after another, so a selector's episodes are the same with or without the others.
   """
   if num_episodes < 1:
     raise ConfigError(f'num_episodes must be >= 1, got {num_episodes}')
@@ -502,8 +503,10 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh):
   episodes i, in one jitted call with the episodes split over the devices of `mesh`
   (default: every device; `shard_map`). Episode i gets key i of
   `split(key, num_episodes)` whatever the device count; every combo plays the same keys.
-  Outcomes repeat for the same combos and episode count; with other combos the batch
-  differs, float rounding with it, and physics episodes from the same key part.
+  The combos run one after another, each as one batch of its episodes, so a combo's
+  outcomes are the same whichever other combos share the call (a batch of another size
+  rounds `mjx.step` differently, and physics episodes from one key would part); they
+  repeat for the same episode count and device count.
   """
   from jax.sharding import NamedSharding, PartitionSpec as P
   from mjxnav import distributed
@@ -513,17 +516,19 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh):
   # Each device keeps the traces of its first `kt` episodes: the first `keep_traces`
   # of all are then the first `keep_traces` of the concatenation.
   kt = min(keep_traces, padded // n_dev)
-  columns = [jnp.asarray(np.array(col)) for col in zip(*combos)]
+  columns = tuple(jnp.asarray(np.array(col)) for col in zip(*combos))
 
   def shard(keys):
-    # One vmap over (combo, episode): a switch per selector inside, not a copy per
-    # selector, so compile time stays that of one episode.
-    n_c, n_ep = len(combos), keys.shape[0]
-    args = [jnp.repeat(col, n_ep) for col in columns]
-    res = jax.vmap(episode)(*args, jnp.tile(keys, (n_c, 1)))
-    res = jax.tree.map(lambda x: x.reshape((n_c, n_ep) + x.shape[1:]), res)
-    return [tuple(x[c] for x in res[:_PER_EPISODE]) + tuple(x[c, :kt] for x in res[_PER_EPISODE:])
-            for c in range(n_c)]
+    # A loop over combos of a vmap over episodes: the combo stays unbatched, so the
+    # selector's switch runs one branch (a vmapped index would run every selector on
+    # every episode), one episode is compiled for all combos, and each combo's physics
+    # batch is its episodes alone.
+    def combo_rows(combo):
+      res = jax.vmap(lambda k: episode(*combo, k))(keys)
+      return tuple(res[:_PER_EPISODE]) + tuple(x[:kt] for x in res[_PER_EPISODE:])
+
+    res = jax.lax.map(combo_rows, columns)
+    return [tuple(x[c] for x in res) for c in range(len(combos))]
 
   sharded = distributed.shard_map(shard, mesh, in_specs=P(distributed.AXIS),
                                   out_specs=P(distributed.AXIS))
@@ -561,6 +566,44 @@ def format_table(results: Mapping[str, EvalResult], first: int | None = 10,
   for n, r10, s10, e, r, rci, s, slo, shi in rows:
     lines.append(f'| {n} | {r10:.1f} | {s10:.0f}% | {e} | {r:.1f} ± {rci:.1f} | '
                  f'{s:.1f}% [{slo:.1f}, {shi:.1f}] |')
+  return '\n'.join(lines)
+
+
+def paired_difference(a: EvalResult, b: EvalResult) -> dict[str, float]:
+  """`a` minus `b`, episode by episode: both must have played the same episodes (the
+  rows of one `make_evaluator` call, or of calls with the same key, episode count,
+  env and devices). Normal 95% intervals of the mean per-episode difference, which is
+  tighter than comparing the two rows' own intervals when episodes correlate.
+
+  Returns return_diff, return_diff_ci95, success_diff (a fraction) and its ci95, and
+  the discordant episodes: only_a (a succeeded, b did not) and only_b.
+  """
+  if a.returns.shape != b.returns.shape:
+    raise ConfigError(f'paired rows need the same episodes: {a.name} has '
+                      f'{len(a.returns)}, {b.name} {len(b.returns)}')
+  n = len(a.returns)
+  half = lambda d: 1.96 * d.std(ddof=1) / np.sqrt(n) if n > 1 else float('nan')
+  dr = a.returns.astype(np.float64) - b.returns
+  sa, sb = a.success > 0, b.success > 0
+  ds = sa.astype(np.float64) - sb
+  return {'episodes': n, 'return_diff': float(dr.mean()), 'return_diff_ci95': float(half(dr)),
+          'success_diff': float(ds.mean()), 'success_diff_ci95': float(half(ds)),
+          'only_a': int((sa & ~sb).sum()), 'only_b': int((sb & ~sa).sum())}
+
+
+def format_paired(results: Mapping[str, EvalResult], reference: str) -> str:
+  """`paired_difference` of row `reference` against every other row, as markdown."""
+  ref = results[reference]
+  lines = [f'{reference}, minus each other row, episode by episode (95% CI):', '',
+           '| against | reward difference | success difference (points) | '
+           'only this row succeeds / only the other |', '|---|---|---|---|']
+  for name, r in results.items():
+    if name == reference:
+      continue
+    d = paired_difference(ref, r)
+    lines.append(f'| {name} | {d["return_diff"]:+.1f} ± {d["return_diff_ci95"]:.1f} | '
+                 f'{100 * d["success_diff"]:+.1f} ± {100 * d["success_diff_ci95"]:.1f} | '
+                 f'{d["only_a"]} / {d["only_b"]} |')
   return '\n'.join(lines)
 
 

@@ -235,6 +235,28 @@ def test_summary_intervals_by_hand():
   assert r.summary(first=1)['return_mean_failure'] is None  # no failure among them
 
 
+def test_paired_difference_by_hand():
+  def result(name, returns, success):
+    n = len(returns)
+    return hier.EvalResult(name, np.array(returns, float), np.array(success, float), np.ones(n),
+                           np.zeros(n), np.zeros((n, 2)), np.zeros(n), np.zeros(n, np.int32),
+                           np.zeros((1, 1, 2)), np.zeros((1, 1)), np.zeros((1, 1)))
+  # Two rows whose episodes move together: each row's own interval is wide, the
+  # differences' is not.
+  a = result('a', [100, 200, 300, 400], [1, 1, 0, 1])
+  b = result('b', [90, 190, 290, 390], [1, 0, 0, 0])
+  d = hier.paired_difference(a, b)
+  assert d['return_diff'] == 10.0 and d['return_diff_ci95'] == 0.0
+  assert d['success_diff'] == 0.5  # per episode: 0, 1, 0, 1
+  assert d['success_diff_ci95'] == pytest.approx(1.96 * np.std([0, 1, 0, 1], ddof=1) / 2)
+  assert (d['only_a'], d['only_b']) == (2, 0)
+  assert a.summary()['return_ci95'] > 100
+  table = hier.format_paired({'a': a, 'b': b}, 'a')
+  assert '| b | +10.0 ± 0.0 | +50.0 ± 56.6 | 2 / 0 |' in table
+  with pytest.raises(ConfigError, match='same episodes'):
+    hier.paired_difference(a, result('c', [1.0], [0]))
+
+
 def test_meta_dqn_learns_to_pick_the_right_policy_per_region(probe_meta):
   """On the probe each region has one right policy: the meta-DQN must learn both."""
   from mjxnav import dqn
@@ -309,6 +331,21 @@ def test_a_subset_of_the_table_plays_the_same_episodes():
   assert evaluation.keep_policies(full, None) is full
   with pytest.raises(ConfigError, match='unknown policies sight; this table has: region, coin, pi1, pi2'):
     evaluation.keep_policies(full, ['sight'])
+
+
+def test_a_physics_row_is_the_same_whichever_rows_share_the_call(turtle_meta):
+  """Each row plays its episodes as one batch of its own, so its physics rounds the
+  same with or without other rows beside it (one vmap over rows and episodes together
+  made the batch size, and so the rounding of `mjx.step`, depend on the row count)."""
+  env, meta, _, _ = turtle_meta
+  rows = {'a alone': hier.constant_selector(0), 'b alone': hier.constant_selector(1)}
+  full = hier.make_evaluator(meta, rows, 8, max_meta_steps=12, keep_traces=8)(jax.random.PRNGKey(4))
+  part = hier.make_evaluator(meta, {'a alone': rows['a alone']}, 8, max_meta_steps=12,
+                             keep_traces=8)(jax.random.PRNGKey(4))
+  xy = np.asarray(part['a alone'].trace_xy)
+  assert np.abs(xy - xy[:, :1]).max() > 0.05  # the robots did move
+  np.testing.assert_array_equal(full['a alone'].trace_xy, xy)
+  np.testing.assert_array_equal(full['a alone'].returns, part['a alone'].returns)
 
 
 class _ProbeCourse:

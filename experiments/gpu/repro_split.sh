@@ -170,7 +170,7 @@ case ${1:?part} in
      D=/tmp/shipped; mkdir -p $D
      ev() { timeout ${EVAL_S:-200} python3 -m mjxnav.cli eval-table --env turtlebot-compound \
        --meta mjxnav/assets/turtlebot/meta_n2 --single mjxnav/assets/turtlebot/single \
-       --n-steps 1 --policies learned sight single --no-video "$@" 2>&1 | tail -12; }
+       --n-steps 1 --policies learned sight single --no-video "$@" 2>&1 | tail -28; }
      ev --episodes ${EVAL_EPS:-4000} --seed 2 --out $D/n1
      for k in 1 2; do XLA_FLAGS=--xla_gpu_deterministic_ops=true \
        ev --episodes ${DET_EPS:-1000} --seed 0 --out $D/n1_det$k; done
