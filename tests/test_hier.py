@@ -333,11 +333,13 @@ def test_a_subset_of_the_table_plays_the_same_episodes():
     evaluation.keep_policies(full, ['sight'])
 
 
-def test_a_physics_row_is_the_same_whichever_rows_share_the_call(turtle_meta):
+def test_a_physics_row_is_the_same_whichever_rows_share_the_call():
   """Each row plays its episodes as one batch of its own, so its physics rounds the
   same with or without other rows beside it (one vmap over rows and episodes together
   made the batch size, and so the rounding of `mjx.step`, depend on the row count)."""
-  env, meta, _, _ = turtle_meta
+  # A cheap Turtlebot: few rays and one physics substep keep the two compilations short.
+  env = mjxnav.make('turtlebot-tiny', obs='lidar', lidar_rays=8, n_substeps=1)
+  meta = hier.MetaEnv(env, [RandomTurtlePolicy('a'), RandomTurtlePolicy('b')], n_steps=4)
   rows = {'a alone': hier.constant_selector(0), 'b alone': hier.constant_selector(1)}
   full = hier.make_evaluator(meta, rows, 8, max_meta_steps=12, keep_traces=8)(jax.random.PRNGKey(4))
   part = hier.make_evaluator(meta, {'a alone': rows['a alone']}, 8, max_meta_steps=12,

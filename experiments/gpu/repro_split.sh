@@ -19,6 +19,7 @@
 #              benchmark run, and its block-size variants -> $OUT/confirm.tgz
 #   part shipped: the shipped meta-policy, sight switcher and single policy at N = 1
 #              over EVAL_EPS episodes, then twice more with deterministic GPU ops
+#              (DET_RUNS= skips those)
 #              -> $OUT/shipped.tgz
 #   part hexapod: the hexapod meta-policy over the fast and high gaits from its camera
 #              (HEX_MIN minutes), then its table over HEX_EPS episodes -> $OUT/hexapod.tgz
@@ -172,7 +173,7 @@ case ${1:?part} in
        --meta mjxnav/assets/turtlebot/meta_n2 --single mjxnav/assets/turtlebot/single \
        --n-steps 1 --policies learned sight single --no-video "$@" 2>&1 | tail -28; }
      ev --episodes ${EVAL_EPS:-4000} --seed 2 --out $D/n1
-     for k in 1 2; do XLA_FLAGS=--xla_gpu_deterministic_ops=true \
+     for k in ${DET_RUNS-1 2}; do XLA_FLAGS=--xla_gpu_deterministic_ops=true \
        ev --episodes ${DET_EPS:-1000} --seed 0 --out $D/n1_det$k; done
      tar czf $OUT/shipped.tgz -C /tmp shipped ;;
   perf) # the renderer's variants (and, if an earlier renderer.py was copied to
