@@ -307,6 +307,12 @@ def greedy_selector(q_apply: Callable[[Any, Any], jax.Array], params) -> Selecto
 
 
 # ---------------------------------------------------------------------- evaluation
+def _mean_ci95(x: np.ndarray) -> float:
+  """Half-width of the normal 95% interval of the mean of `x` (NaN for one sample)."""
+  n = len(x)
+  return float(1.96 * x.std(ddof=1) / np.sqrt(n)) if n > 1 else float('nan')
+
+
 @dataclasses.dataclass(frozen=True)
 class EvalResult:
   """Per-episode outcomes of one selector (numpy): return, success, length (low-level
@@ -329,7 +335,7 @@ class EvalResult:
     s = self.success[:first] if first else self.success
     n = len(r)
     # 95% confidence intervals: normal for the mean return, Wilson for success.
-    half = 1.96 * r.std(ddof=1) / np.sqrt(n) if n > 1 else float('nan')
+    half = _mean_ci95(r)
     p = s.mean()
     z = 1.96
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
@@ -581,13 +587,11 @@ def paired_difference(a: EvalResult, b: EvalResult) -> dict[str, float]:
   if a.returns.shape != b.returns.shape:
     raise ConfigError(f'paired rows need the same episodes: {a.name} has '
                       f'{len(a.returns)}, {b.name} {len(b.returns)}')
-  n = len(a.returns)
-  half = lambda d: 1.96 * d.std(ddof=1) / np.sqrt(n) if n > 1 else float('nan')
   dr = a.returns.astype(np.float64) - b.returns
   sa, sb = a.success > 0, b.success > 0
   ds = sa.astype(np.float64) - sb
-  return {'episodes': n, 'return_diff': float(dr.mean()), 'return_diff_ci95': float(half(dr)),
-          'success_diff': float(ds.mean()), 'success_diff_ci95': float(half(ds)),
+  return {'episodes': len(dr), 'return_diff': float(dr.mean()), 'return_diff_ci95': _mean_ci95(dr),
+          'success_diff': float(ds.mean()), 'success_diff_ci95': _mean_ci95(ds),
           'only_a': int((sa & ~sb).sum()), 'only_b': int((sb & ~sa).sum())}
 
 
