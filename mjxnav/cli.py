@@ -272,7 +272,7 @@ def cmd_eval_table(args):
                              single=args.single, episodes=min(args.episodes, 512),
                              seed=args.seed, env_kwargs=env_kwargs, n_steps=args.n_steps,
                              policies=args.policies)
-  written = [os.path.basename(f) for f in rec['files']] + (['sweep_n.png'] if args.sweep_n else [])
+  written = [os.path.basename(f) for f in rec['files']] + (['sweep_n.md', 'sweep_n.png'] if args.sweep_n else [])
   written += ['sweep_layouts.md', 'sweep_layouts.png'] if args.course_seeds else []
   print(f'wrote {args.out}/: {", ".join(written)}')
 
@@ -421,7 +421,10 @@ def build_parser() -> argparse.ArgumentParser:
                                  'an episode video and, on Turtlebot courses, '
                                  'episode_ends.png (how far along the course each policy\'s '
                                  'episodes got, and where they ended) with its table of '
-                                 'blocks reached in table.md.')
+                                 'blocks reached in table.md. Where the learned '
+                                 'meta-policy is a row, table.md also gives it minus '
+                                 'each other row, episode by episode, with 95% '
+                                 'intervals (all rows play the same episodes).')
   _add_env(s)
   _env_options(s)
   s.add_argument('--meta', help='train-meta run directory (the learned meta-policy)')
@@ -431,10 +434,13 @@ def build_parser() -> argparse.ArgumentParser:
   s.add_argument('--episodes', type=int, default=1000, help='parallel episodes per policy')
   s.add_argument('--table-episodes', type=int, default=10, help="episodes in the paper's column")
   s.add_argument('--seed', type=int, default=0)
-  s.add_argument('--sweep-n', type=int, nargs='+', metavar='N', help='also sweep the meta-step length')
+  s.add_argument('--sweep-n', type=int, nargs='+', metavar='N', help='also sweep the meta-step length: sweep_n.md, .json and .png, '
+                      'with the learned row minus each other row at each N')
   s.add_argument('--course-seeds', type=int, nargs='+', metavar='S',
                  help='also evaluate every selector on these layouts of the course '
-                      '(course_seed; e.g. layouts no policy trained on)')
+                      '(course_seed; e.g. layouts no policy trained on): '
+                      'sweep_layouts.md, .json and .png, with the learned row minus each '
+                      'other row per layout and over all of them')
   s.add_argument('--policies', nargs='+', metavar='NAME',
                  help='only these rows (fewer is faster; each plays the episodes it plays in '
                       'the full table): learned, region, ahead, sight, single, and each '

@@ -181,8 +181,7 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   if LEARNED in results and len(results) > 1:
     # Every row plays the same episodes, so the learned row's lead over each other row
     # has an interval of its own, tighter than the two rows' intervals side by side.
-    record['paired'] = {name: hier.paired_difference(results[LEARNED], r)
-                        for name, r in results.items() if name != LEARNED}
+    record['paired'] = hier.paired_against(results, LEARNED)
     table += '\n\n' + hier.format_paired(results, LEARNED)
   course = getattr(meta.env, 'course', None)
   ends = hasattr(course, 'region_spans')  # courses with blocks along a path
@@ -414,25 +413,36 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   base_kwargs = dict(_eval_env_kwargs(spec, env_kwargs))
   n_steps = int(n_steps or spec.get('n_steps', 10))
   rows = []
+  by_layout = []
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   for cs in course_seeds:
     meta, selectors, names = build(env_name, low, n_steps, meta_dir, single,
                                    {**base_kwargs, 'course_seed': cs}, policies=policies)
     res = hier.make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
+    by_layout.append(res)
     course = getattr(meta.env, 'course', None)
     reached = reached_blocks(res, course) if hasattr(course, 'region_spans') else {}
+    paired = hier.paired_against(res, LEARNED)
     for name, r in res.items():
       rows.append({'course_seed': cs, 'policy': name, **r.summary(),
-                   **({'reached': reached[name]} if reached else {})})
+                   **({'reached': reached[name]} if reached else {}),
+                   **({'paired_learned_minus': paired[name]} if name in paired else {})})
     if reached:
       write_episode_ends(course, res, names, out / f'episode_ends_layout{cs}.png')
     print(f'layout {cs}: ' + ', '.join(
         f'{name} {100 * r.success.mean():.1f}% / {r.returns.mean():.1f}' for name, r in res.items()))
+  # Every layout's rows play the same episodes, so the learned row's lead pools over
+  # layouts episode by episode too.
+  pooled = hier.paired_against({name: hier.concat_results([res[name] for res in by_layout])
+                                for name in by_layout[0]}, LEARNED)
+  md = format_layout_table(rows, env_name, episodes)
+  if pooled:
+    md += '\n\n' + format_layout_paired(rows, pooled)
   (out / 'sweep_layouts.json').write_text(json.dumps(rows, indent=1))
-  (out / 'sweep_layouts.md').write_text(format_layout_table(rows, env_name, episodes) + '\n')
+  (out / 'sweep_layouts.md').write_text(md + '\n')
   _plot_layouts(rows, env_name, episodes, out / 'sweep_layouts.png')
-  return {'rows': rows}
+  return {'rows': rows, 'paired_pooled': pooled}
 
 
 def check_course_seeds(seeds: Sequence[int], what: str = 'course seeds') -> list[int]:
@@ -462,6 +472,27 @@ def format_layout_table(rows: Sequence[dict], env_name: str = '', episodes: int 
         for c in cells) + f' | {np.mean([c["return_mean"] for c in cells]):.1f} | '
         f'{100 * np.mean([c["success_rate"] for c in cells]):.1f}% |')
   return head + '\n'.join(lines)
+
+
+def _paired_cell(d: dict) -> str:
+  return (f'{d["return_diff"]:+.1f} ± {d["return_diff_ci95"]:.1f} / '
+          f'{100 * d["success_diff"]:+.1f} ± {100 * d["success_diff_ci95"]:.1f} pts')
+
+
+def format_layout_paired(rows: Sequence[dict], pooled: dict[str, dict]) -> str:
+  """The learned row minus each other row per layout (rows' `paired_learned_minus`)
+  and over all layouts' episodes together (`pooled`), as markdown."""
+  seeds = sorted({r['course_seed'] for r in rows})
+  at = {(r['policy'], r['course_seed']): r['paired_learned_minus']
+        for r in rows if 'paired_learned_minus' in r}
+  lines = [f'{LEARNED}, minus each other row, episode by episode: reward / success '
+           '(95% CI)', '',
+           '| against | ' + ' | '.join(f'layout {s}' for s in seeds) + ' | all layouts |',
+           '|---|' + '---|' * (len(seeds) + 1)]
+  for name, d in pooled.items():
+    lines.append(f'| {name} | ' + ' | '.join(_paired_cell(at[(name, s)]) for s in seeds) +
+                 f' | {_paired_cell(d)} |')
+  return '\n'.join(lines)
 
 
 def _plot_layouts(rows, env_name, episodes, path):
@@ -514,13 +545,33 @@ def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: st
   res = hier.make_n_sweep(meta, keep, n_values, episodes)(jax.random.PRNGKey(seed))
   print(f'N sweep ({len(n_values)} values x {len(keep)} selectors x {episodes} episodes, '
         f'one compilation): {time.perf_counter() - t0:.1f} s')
-  rows = [{'n_steps': n, 'policy': name, **r.summary()}
-          for n, by_name in res.items() for name, r in by_name.items()]
+  rows = []
+  for n, by_name in res.items():
+    paired = hier.paired_against(by_name, LEARNED)  # within one N: the same episodes
+    rows += [{'n_steps': n, 'policy': name, **r.summary(),
+              **({'paired_learned_minus': paired[name]} if name in paired else {})}
+             for name, r in by_name.items()]
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   (out / 'sweep_n.json').write_text(json.dumps(rows, indent=1))
+  (out / 'sweep_n.md').write_text(format_sweep_n(rows, env_name, episodes) + '\n')
   _plot_sweep_n(rows, env_name, episodes, out / 'sweep_n.png')
   return {'rows': rows}
+
+
+def format_sweep_n(rows: Sequence[dict], env_name: str = '', episodes: int | None = None) -> str:
+  """Per N and selector: reward and success with 95% intervals, and the learned row
+  minus this row, episode by episode, where both ran."""
+  head = f'{env_name}: against N, {episodes} episodes each from the start\n\n' if env_name else ''
+  lines = [f'| N | policy | reward (95% CI) | success (95% CI) | {LEARNED} minus this row: '
+           'reward / success |', '|---|---|---|---|---|']
+  for r in rows:
+    d = r.get('paired_learned_minus')
+    lines.append(f'| {r["n_steps"]} | {r["policy"]} | {r["return_mean"]:.1f} ± '
+                 f'{r["return_ci95"]:.1f} | {100 * r["success_rate"]:.1f}% '
+                 f'[{100 * r["success_ci95_lo"]:.1f}, {100 * r["success_ci95_hi"]:.1f}] | '
+                 f'{_paired_cell(d) if d else ""} |')
+  return head + '\n'.join(lines)
 
 
 def _plot_sweep_n(rows, env_name, episodes, path):

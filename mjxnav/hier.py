@@ -595,16 +595,31 @@ def paired_difference(a: EvalResult, b: EvalResult) -> dict[str, float]:
           'only_a': int((sa & ~sb).sum()), 'only_b': int((sb & ~sa).sum())}
 
 
+def concat_results(results: Sequence[EvalResult]) -> EvalResult:
+  """The episodes of several `EvalResult`s of one selector as one (e.g. one row pooled
+  over layouts); the first one's name."""
+  if not results:
+    raise ConfigError('concat_results needs at least one result')
+  fields = [f.name for f in dataclasses.fields(EvalResult) if f.name != 'name']
+  return EvalResult(results[0].name, **{f: np.concatenate([getattr(r, f) for r in results])
+                                        for f in fields})
+
+
+def paired_against(results: Mapping[str, EvalResult], reference: str) -> dict[str, dict]:
+  """{name: paired_difference(results[reference], row)} for every other row; {} when
+  `reference` is not among the rows or is the only one."""
+  if reference not in results:
+    return {}
+  return {name: paired_difference(results[reference], r)
+          for name, r in results.items() if name != reference}
+
+
 def format_paired(results: Mapping[str, EvalResult], reference: str) -> str:
   """`paired_difference` of row `reference` against every other row, as markdown."""
-  ref = results[reference]
   lines = [f'{reference}, minus each other row, episode by episode (95% CI):', '',
            '| against | reward difference | success difference (points) | '
            'only this row succeeds / only the other |', '|---|---|---|---|']
-  for name, r in results.items():
-    if name == reference:
-      continue
-    d = paired_difference(ref, r)
+  for name, d in paired_against(results, reference).items():
     lines.append(f'| {name} | {d["return_diff"]:+.1f} ± {d["return_diff_ci95"]:.1f} | '
                  f'{100 * d["success_diff"]:+.1f} ± {100 * d["success_diff_ci95"]:.1f} | '
                  f'{d["only_a"]} / {d["only_b"]} |')

@@ -137,6 +137,30 @@ def test_n_sweep_is_one_compilation_and_matches_hand_computed_returns(probe_meta
   np.testing.assert_allclose(res[6]['hand-crafted'].end_progress, 1.0)
 
 
+def test_sweep_n_writes_paired_differences_within_each_n(probe_meta, monkeypatch, tmp_path):
+  """`evaluation.sweep_n` on the probe (boundary at cell 6), with the region switcher
+  as the learned row and pi2 alone as the sight row: learned scores 12 at N = 1 and
+  -4 at N = 4 (see above), pi2 alone -10 at every N; so learned minus it is +22 with
+  +100 points at N = 1, +6 with +0 points at N = 4."""
+  from mjxnav import evaluation
+  _, meta = probe_meta
+  monkeypatch.setattr(evaluation, 'build', lambda *a, **kw: (
+      meta, {evaluation.LEARNED: hier.region_selector([0, 1]),
+             evaluation.HANDCRAFTED_SIGHT: hier.constant_selector(1),
+             'pi1 alone': hier.constant_selector(0)}, ['pi1', 'pi2']))
+  rows = evaluation.sweep_n('probe', ['pi1', 'pi2'], None, str(tmp_path), [1, 4], episodes=3)['rows']
+  got = {(r['n_steps'], r['policy']): r for r in rows}
+  assert (1, 'pi1 alone') not in got  # not N-free: left out
+  for n, diff, pts in ((1, 22.0, 1.0), (4, 6.0, 0.0)):
+    d = got[(n, evaluation.HANDCRAFTED_SIGHT)]['paired_learned_minus']
+    assert (d['return_diff'], d['success_diff'], d['only_b']) == (diff, pts, 0), n
+  md = (tmp_path / 'sweep_n.md').read_text()
+  assert (f'| 1 | {evaluation.HANDCRAFTED_SIGHT} | -10.0 ± 0.0 | 0.0% [0.0, 56.2] | '
+          '+22.0 ± 0.0 / +100.0 ± 0.0 pts |') in md
+  assert f'| 4 | {evaluation.HANDCRAFTED_SIGHT} | -10.0 ± 0.0 | 0.0% [0.0, 56.2] | +6.0 ± 0.0 / +0.0 ± 0.0 pts |' in md
+  assert f'| 4 | {evaluation.LEARNED} | -4.0 ± 0.0 | 0.0% [0.0, 56.2] |  |' in md
+
+
 def test_n_sweep_equals_the_meta_step_evaluator(probe_meta):
   """Step by step with N as data gives what `make_evaluator` gives on MetaEnv(N)."""
   env, meta = probe_meta
@@ -290,7 +314,8 @@ def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
     seen.append(env_kwargs['course_seed'])
     env = RegionProbe(boundary=4 + env_kwargs['course_seed'])
     meta = hier.MetaEnv(env, [hier.ConstantPolicy(0, 'pi1'), hier.ConstantPolicy(1, 'pi2')], n_steps)
-    return meta, {evaluation.HANDCRAFTED: hier.region_selector([0, 1]),
+    return meta, {evaluation.LEARNED: hier.region_selector([0, 1]),
+                  evaluation.HANDCRAFTED: hier.region_selector([0, 1]),
                   'pi1 alone': hier.constant_selector(0)}, ['pi1', 'pi2']
 
   monkeypatch.setattr(evaluation, 'build', build)
@@ -304,6 +329,19 @@ def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
     assert got[(seed, 'pi1 alone')]['return_mean'] == (4 + seed) - 10
   md = (tmp_path / 'sweep_layouts.md').read_text()
   assert '| pi1 alone | -5.0 ± 0.0 / 0.0% | -3.0 ± 0.0 / 0.0% | -4.0 | 0.0% |' in md
+  # The learned row (the region switcher again) minus pi1 alone: 12 - (-5) = 17 on
+  # layout 1, 12 - (-3) = 15 on layout 3; pooled, six differences 17, 17, 17, 15, 15,
+  # 15: mean 16, sample sd sqrt(6/5), 95% CI 1.96 sqrt(6/5) / sqrt(6) = 0.88.
+  assert got[(1, 'pi1 alone')]['paired_learned_minus']['return_diff'] == 17.0
+  assert got[(3, 'pi1 alone')]['paired_learned_minus']['only_a'] == 3
+  assert 'paired_learned_minus' not in got[(1, evaluation.LEARNED)]
+  pooled = out['paired_pooled']['pi1 alone']
+  assert pooled['episodes'] == 6 and pooled['return_diff'] == 16.0
+  np.testing.assert_allclose(pooled['return_diff_ci95'], 1.96 * np.sqrt(6 / 5) / np.sqrt(6))
+  assert pooled['success_diff'] == 1.0 and pooled['only_a'] == 6 and pooled['only_b'] == 0
+  assert ('| pi1 alone | +17.0 ± 0.0 / +100.0 ± 0.0 pts | +15.0 ± 0.0 / +100.0 ± 0.0 pts | '
+          '+16.0 ± 0.9 / +100.0 ± 0.0 pts |') in md
+  assert f'| {evaluation.HANDCRAFTED} | +0.0 ± 0.0 / +0.0 ± 0.0 pts |' in md
   assert (tmp_path / 'sweep_layouts.png').stat().st_size > 0
   with pytest.raises(ConfigError, match='repeat'):
     evaluation.sweep_layouts('probe', ['pi1'], None, str(tmp_path), [2, 2])
