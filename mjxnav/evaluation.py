@@ -406,7 +406,10 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
 
   A layout is the model itself (walls are static geoms), so each one compiles its
   own sweep. Writes sweep_layouts.{json,md,png} and, on Turtlebot courses, each
-  layout's episode_ends_layout{seed}.png (rows hold `reached`); returns {'rows': [...]}.
+  layout's episode_ends_layout{seed}.png (rows hold `reached`). Where the learned
+  meta-policy is a row, each other row holds `paired_learned_minus` (its layout's
+  `hier.paired_difference`), and sweep_layouts_paired.json the same over every
+  layout's episodes together. Returns {'rows': [...], 'paired_pooled': {name: ...}}.
   """
   course_seeds = check_course_seeds(course_seeds)
   spec = _meta_spec(meta_dir) if meta_dir else {}
@@ -440,8 +443,11 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   if pooled:
     md += '\n\n' + format_layout_paired(rows, pooled)
   (out / 'sweep_layouts.json').write_text(json.dumps(rows, indent=1))
+  if pooled:
+    (out / 'sweep_layouts_paired.json').write_text(json.dumps(
+        {'reference': LEARNED, 'course_seeds': course_seeds, 'pooled': pooled}, indent=1))
   (out / 'sweep_layouts.md').write_text(md + '\n')
-  _plot_layouts(rows, env_name, episodes, out / 'sweep_layouts.png')
+  _plot_layouts(rows, env_name, episodes, out / 'sweep_layouts.png', pooled)
   return {'rows': rows, 'paired_pooled': pooled}
 
 
@@ -495,31 +501,51 @@ def format_layout_paired(rows: Sequence[dict], pooled: dict[str, dict]) -> str:
   return '\n'.join(lines)
 
 
-def _plot_layouts(rows, env_name, episodes, path):
+def _plot_layouts(rows, env_name, episodes, path, pooled=None):
+  """Success and reward per layout (top); with `pooled`, below them the learned row
+  minus each other row per layout and over all layouts, with paired intervals."""
   from mjxnav import viz
   plt = viz._plt()
   seeds = sorted({r['course_seed'] for r in rows})
   names = list(dict.fromkeys(r['policy'] for r in rows))
   at = {(r['policy'], r['course_seed']): r for r in rows}
-  fig, axes = plt.subplots(1, 2, figsize=(max(11, 1.6 * len(seeds) + 4), 4))
+  colours = {n: f'C{j}' for j, n in enumerate(names)}
+  fig, axes = plt.subplots(2 if pooled else 1, 2, squeeze=False,
+                           figsize=(max(11, 1.6 * len(seeds) + 4), 7.5 if pooled else 4))
   width = 0.8 / len(names)
   for j, n in enumerate(names):
     x = np.arange(len(seeds)) + (j - (len(names) - 1) / 2) * width
     rs = [at[(n, s)] for s in seeds]
-    axes[0].bar(x, [100 * r['success_rate'] for r in rs], width, label=n,
-                yerr=[[100 * (r['success_rate'] - r['success_ci95_lo']) for r in rs],
-                      [100 * (r['success_ci95_hi'] - r['success_rate']) for r in rs]])
-    axes[1].bar(x, [r['return_mean'] for r in rs], width, label=n,
-                yerr=[r['return_ci95'] for r in rs])
-  for ax, label in zip(axes, ('success (%)', 'average cumulative reward')):
+    axes[0, 0].bar(x, [100 * r['success_rate'] for r in rs], width, label=n, color=colours[n],
+                   yerr=[[100 * (r['success_rate'] - r['success_ci95_lo']) for r in rs],
+                         [100 * (r['success_ci95_hi'] - r['success_rate']) for r in rs]])
+    axes[0, 1].bar(x, [r['return_mean'] for r in rs], width, label=n, color=colours[n],
+                   yerr=[r['return_ci95'] for r in rs])
+  for ax, label in zip(axes[0], ('success (%)', 'average cumulative reward')):
     ax.set_xticks(np.arange(len(seeds)), [str(s) for s in seeds])
     ax.set_xlabel('layout (course_seed)')
     ax.set_ylabel(label)
-  # One legend below both panels: inside one it hides bars.
-  handles, labels = axes[0].get_legend_handles_labels()
+  if pooled:
+    others = list(pooled)
+    width = 0.8 / len(others)
+    ticks = [str(s) for s in seeds] + ['all']
+    for j, n in enumerate(others):
+      ds = [at[(n, s)]['paired_learned_minus'] for s in seeds] + [pooled[n]]
+      x = np.arange(len(ticks)) + (j - (len(others) - 1) / 2) * width
+      for ax, key, scale in ((axes[1, 0], 'success_diff', 100), (axes[1, 1], 'return_diff', 1)):
+        ax.bar(x, [scale * d[key] for d in ds], width, color=colours[n], hatch='//',
+               edgecolor='white', yerr=[scale * d[f'{key}_ci95'] for d in ds])
+    for ax, label in zip(axes[1], ('success difference (points)', 'reward difference')):
+      ax.axhline(0, color='0.3', lw=0.8)
+      ax.set_xticks(np.arange(len(ticks)), ticks)
+      ax.set_xlabel('layout (course_seed); all: every episode of every layout')
+      ax.set_ylabel(label)
+      ax.set_title(f'{LEARNED} minus the row of that colour, episode by episode', fontsize=9)
+  # One legend below the panels: inside one it hides bars.
+  handles, labels = axes[0, 0].get_legend_handles_labels()
   fig.legend(handles, labels, loc='lower center', ncol=len(names), fontsize=8, frameon=False)
   fig.suptitle(f'{env_name}: selectors on other layouts ({episodes} episodes each, 95% CI)')
-  fig.tight_layout(rect=(0, 0.07, 1, 1))
+  fig.tight_layout(rect=(0, 0.04 if pooled else 0.07, 1, 1))
   return viz.save_figure(fig, str(path))
 
 

@@ -343,6 +343,8 @@ def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
           '+16.0 ± 0.9 / +100.0 ± 0.0 pts |') in md
   assert f'| {evaluation.HANDCRAFTED} | +0.0 ± 0.0 / +0.0 ± 0.0 pts |' in md
   assert (tmp_path / 'sweep_layouts.png').stat().st_size > 0
+  saved = json.loads((tmp_path / 'sweep_layouts_paired.json').read_text())
+  assert saved['pooled'] == out['paired_pooled'] and saved['course_seeds'] == [1, 3]
   with pytest.raises(ConfigError, match='repeat'):
     evaluation.sweep_layouts('probe', ['pi1'], None, str(tmp_path), [2, 2])
 
