@@ -409,7 +409,9 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   layout's episode_ends_layout{seed}.png (rows hold `reached`). Where the learned
   meta-policy is a row, each other row holds `paired_learned_minus` (its layout's
   `hier.paired_difference`), and sweep_layouts_paired.json the same over every
-  layout's episodes together. Returns {'rows': [...], 'paired_pooled': {name: ...}}.
+  layout's episodes together. The files are rewritten after each layout, so an
+  interrupted sweep keeps the layouts it finished. Returns {'rows': [...],
+  'paired_pooled': {name: ...}}.
   """
   course_seeds = check_course_seeds(course_seeds)
   spec = _meta_spec(meta_dir) if meta_dir else {}
@@ -435,6 +437,16 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
       write_episode_ends(course, res, names, out / f'episode_ends_layout{cs}.png')
     print(f'layout {cs}: ' + ', '.join(
         f'{name} {100 * r.success.mean():.1f}% / {r.returns.mean():.1f}' for name, r in res.items()))
+    # A layout takes minutes on a CPU: what is done is on disk before the next starts.
+    pooled = _write_layouts(out, rows, by_layout, course_seeds[:len(by_layout)],
+                            env_name, episodes)
+  return {'rows': rows, 'paired_pooled': pooled}
+
+
+def _write_layouts(out: Path, rows: list[dict], by_layout: list[dict],
+                   course_seeds: list[int], env_name: str, episodes: int) -> dict:
+  """sweep_layouts.{json,md,png} (and sweep_layouts_paired.json) for the layouts so
+  far; returns the learned row's lead over each other row pooled over them."""
   # Every layout's rows play the same episodes, so the learned row's lead pools over
   # layouts episode by episode too.
   pooled = hier.paired_against({name: hier.concat_results([res[name] for res in by_layout])
@@ -448,7 +460,7 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
         {'reference': LEARNED, 'course_seeds': course_seeds, 'pooled': pooled}, indent=1))
   (out / 'sweep_layouts.md').write_text(md + '\n')
   _plot_layouts(rows, env_name, episodes, out / 'sweep_layouts.png', pooled)
-  return {'rows': rows, 'paired_pooled': pooled}
+  return pooled
 
 
 def check_course_seeds(seeds: Sequence[int], what: str = 'course seeds') -> list[int]:

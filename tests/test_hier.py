@@ -303,22 +303,31 @@ def test_meta_dqn_learns_to_pick_the_right_policy_per_region(probe_meta):
   assert np.all(res['learned'].success == 1)
 
 
-def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
-  """`sweep_layouts` builds one env per course seed (here a probe whose region
-  boundary moves with the seed) and tabulates each: pi1 alone runs to the boundary,
-  then crashes (boundary - 10); the region switcher crosses all 12 cells."""
+def _layout_probe_build(seen: list, stop_at: int | None = None):
+  """An `evaluation.build` stand-in: a probe whose region boundary moves with the
+  course seed; the learned and hand-crafted rows are both the region switcher. It
+  raises KeyboardInterrupt when asked for layout `stop_at`."""
   from mjxnav import evaluation
-  seen = []
 
   def build(env_name, low, n_steps, meta_dir, single=None, env_kwargs=None, **kw):
+    if env_kwargs['course_seed'] == stop_at:
+      raise KeyboardInterrupt
     seen.append(env_kwargs['course_seed'])
     env = RegionProbe(boundary=4 + env_kwargs['course_seed'])
     meta = hier.MetaEnv(env, [hier.ConstantPolicy(0, 'pi1'), hier.ConstantPolicy(1, 'pi2')], n_steps)
     return meta, {evaluation.LEARNED: hier.region_selector([0, 1]),
                   evaluation.HANDCRAFTED: hier.region_selector([0, 1]),
                   'pi1 alone': hier.constant_selector(0)}, ['pi1', 'pi2']
+  return build
 
-  monkeypatch.setattr(evaluation, 'build', build)
+
+def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
+  """`sweep_layouts` builds one env per course seed (here a probe whose region
+  boundary moves with the seed) and tabulates each: pi1 alone runs to the boundary,
+  then crashes (boundary - 10); the region switcher crosses all 12 cells."""
+  from mjxnav import evaluation
+  seen = []
+  monkeypatch.setattr(evaluation, 'build', _layout_probe_build(seen))
   out = evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path), [1, 3],
                                  episodes=3, env_kwargs={'obs': 'x'}, n_steps=1)
   assert seen == [1, 3]
@@ -347,6 +356,24 @@ def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
   assert saved['pooled'] == out['paired_pooled'] and saved['course_seeds'] == [1, 3]
   with pytest.raises(ConfigError, match='repeat'):
     evaluation.sweep_layouts('probe', ['pi1'], None, str(tmp_path), [2, 2])
+
+
+def test_an_interrupted_layout_sweep_keeps_the_layouts_it_finished(monkeypatch, tmp_path):
+  """Ctrl-C during layout 3 leaves layout 1's rows and paired differences on disk."""
+  from mjxnav import evaluation
+  seen = []
+  monkeypatch.setattr(evaluation, 'build', _layout_probe_build(seen, stop_at=3))
+  with pytest.raises(KeyboardInterrupt):
+    evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path), [1, 3],
+                             episodes=3, env_kwargs={'obs': 'x'}, n_steps=1)
+  assert seen == [1]
+  rows = json.loads((tmp_path / 'sweep_layouts.json').read_text())
+  assert {r['course_seed'] for r in rows} == {1}
+  assert {r['policy']: r['return_mean'] for r in rows}['pi1 alone'] == -5.0
+  saved = json.loads((tmp_path / 'sweep_layouts_paired.json').read_text())
+  assert saved['course_seeds'] == [1]
+  assert saved['pooled']['pi1 alone']['return_diff'] == 17.0   # 12 - (-5), as above
+  assert '| pi1 alone | -5.0 ± 0.0 / 0.0% | -5.0 | 0.0% |' in (tmp_path / 'sweep_layouts.md').read_text()
 
 
 def test_a_subset_of_the_table_plays_the_same_episodes():
