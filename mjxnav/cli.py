@@ -214,7 +214,7 @@ def cmd_train_meta(args):
   _maybe_distributed(args)
   import json
   from pathlib import Path
-  from mjxnav import envs, hier, runner
+  from mjxnav import envs, evaluation, hier, runner
   envs.spec(args.env)
   _positive('--n-steps', args.n_steps)
   env_kwargs = _parse_env_overrides(args.env_set)
@@ -226,12 +226,17 @@ def cmd_train_meta(args):
   out = Path(args.out)
   spec_path = out / 'meta_env.json'
   if args.resume and spec_path.exists():
-    saved = json.loads(spec_path.read_text())
+    saved = evaluation.read_meta_spec(out)
     if saved['low'] != list(args.low) or saved['n_steps'] != args.n_steps:
       from mjxnav.errors import ConfigError
       raise ConfigError(f'{out} was trained with --low {" ".join(saved["low"])} '
                         f'--n-steps {saved["n_steps"]}; resume with the same')
   overrides = [f'discount_mode={args.discount}'] + _train_overrides(args)
+  # Also written first, so that a run killed mid-way (SIGKILL, a second Ctrl-C) can
+  # still be evaluated and resumed; an existing one stays until training succeeds.
+  if not spec_path.exists():
+    out.mkdir(parents=True, exist_ok=True)
+    spec_path.write_text(json.dumps(meta.spec, indent=1))
   res = runner.train(meta, out_dir=out, resume=args.resume, overrides=overrides,
                      progress=not args.no_progress, time_limit_s=_time_limit(args),
                      log=_log, eval_env=eval_meta)
@@ -253,7 +258,7 @@ def cmd_eval_table(args):
     evaluation.check_sweep_policies(args.policies)
   low = args.low
   if not low and args.meta:
-    low = evaluation._meta_spec(args.meta)['low']
+    low = evaluation.read_meta_spec(args.meta)['low']
   if not low:
     from mjxnav.errors import ConfigError
     raise ConfigError('give --low policies (or --meta with a train-meta run)')

@@ -75,11 +75,21 @@ def check_sweep_policies(policies: Sequence[str] | None) -> None:
     raise ConfigError(f'the N sweep runs only {", ".join(free)}; --policies names none of them')
 
 
-def _meta_spec(meta_dir: str) -> dict:
+def read_meta_spec(meta_dir: str | Path) -> dict:
+  """A `train-meta` run's meta_env.json: the env, the low-level policies (`low`), N
+  (`n_steps`) and the env options it trained with."""
   path = Path(meta_dir) / 'meta_env.json'
   if not path.exists():
     raise CheckpointError(f'{meta_dir} has no meta_env.json: is it a `mjxnav train-meta` run?')
-  return json.loads(path.read_text())
+  try:
+    spec = json.loads(path.read_text())
+  except (json.JSONDecodeError, UnicodeDecodeError) as e:
+    raise CheckpointError(f'{path} is corrupt ({e}): delete it and run `mjxnav train-meta '
+                          '--resume` with the run\'s --low and --n-steps, which writes it again') from None
+  missing = [k for k in ('low', 'n_steps') if not isinstance(spec, dict) or k not in spec]
+  if missing:
+    raise CheckpointError(f'{path} lacks {", ".join(missing)}: not a `mjxnav train-meta` run\'s spec')
+  return spec
 
 
 def _eval_env_kwargs(spec: dict, env_kwargs: dict | None) -> dict:
@@ -156,7 +166,7 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   """
   if episodes < 1 or table_episodes < 1:
     raise ConfigError('episodes and table_episodes must be >= 1')
-  spec = _meta_spec(meta_dir) if meta_dir else {}
+  spec = read_meta_spec(meta_dir) if meta_dir else {}
   n_steps = int(n_steps or spec.get('n_steps') or 10)
   env_kwargs = _eval_env_kwargs(spec, env_kwargs)
   if meta_dir and n_steps != spec['n_steps']:
@@ -414,7 +424,7 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   'paired_pooled': {name: ...}}.
   """
   course_seeds = check_course_seeds(course_seeds)
-  spec = _meta_spec(meta_dir) if meta_dir else {}
+  spec = read_meta_spec(meta_dir) if meta_dir else {}
   base_kwargs = dict(_eval_env_kwargs(spec, env_kwargs))
   n_steps = int(n_steps or spec.get('n_steps', 10))
   rows = []
@@ -573,7 +583,7 @@ def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: st
   look-ahead's distance does, and is left out). Every N and every selector run in
   one compiled sweep (`hier.make_n_sweep`).
   """
-  spec = _meta_spec(meta_dir) if meta_dir else {}
+  spec = read_meta_spec(meta_dir) if meta_dir else {}
   env_kwargs = _eval_env_kwargs(spec, env_kwargs)
   meta, selectors, _ = build(env_name, low, int(spec.get('n_steps', max(n_values))), meta_dir,
                              None, env_kwargs)

@@ -558,7 +558,7 @@ def test_shipped_meta_policy_loads_and_starts_with_pi1():
   from pathlib import Path
   from mjxnav import demo, evaluation, runner
   meta_dir = Path(demo.shipped_policies()[0]).parent / 'meta_n2'
-  spec = evaluation._meta_spec(str(meta_dir))
+  spec = evaluation.read_meta_spec(str(meta_dir))
   low = [hier.resolve_run_dir(d) for d in spec['low']]
   assert [Path(d).resolve() for d in low] == [Path(d).resolve() for d in demo.shipped_policies()]
   assert spec['n_steps'] == 2

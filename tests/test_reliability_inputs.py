@@ -150,6 +150,11 @@ CASES = [
      r'already holds checkpoints; pass resume=True \(--resume\)'),
     ('ckpt-not-meta', 'eval-table --env probe-obs-action --meta {run} --out {new}',
      r'has no meta_env\.json: is it a `mjxnav train-meta` run\?'),
+    ('meta-spec-corrupt', 'eval-table --env probe-obs-action --meta {spec_corrupt} --out {new}',
+     r'meta_env\.json is corrupt \(Unterminated string .*\): delete it and run '
+     r'`mjxnav train-meta --resume` with the run\'s --low and --n-steps'),
+    ('meta-spec-incomplete', 'train-meta --env probe-obs-action --low {run} --out {spec_incomplete} --resume',
+     r"meta_env\.json lacks low, n_steps: not a `mjxnav train-meta` run's spec"),
     # Low-level policies that do not fit the env.
     ('low-other-obs', 'train-meta --env probe-pixel-corridor --low {run} --out {new}',
      r'with obs \(1,\) float32 and 2 actions; this env has obs \(12, 16, 3\) uint8'),
@@ -194,6 +199,10 @@ def dirs(reference_run, tmp_path_factory):
   (ck / 'last' / '3200' / 'meta' / 'metadata').write_text('{"trunc')
   ck = copy('no_state')
   shutil.rmtree(ck / 'last' / '3200' / 'state')
+  for name, text in (('spec_corrupt', '{"low": ["pi1'), ('spec_incomplete', '{"env": "x"}')):
+    d[name] = tmp / name
+    d[name].mkdir()
+    (d[name] / 'meta_env.json').write_text(text)
   return d
 
 
@@ -248,3 +257,26 @@ def test_num_envs_not_divisible_by_devices(tmp_path):
   assert res.returncode == 2, res.stdout + res.stderr
   _check_one_line('train', res.stderr,
                   r'num_envs \(3\) must be divisible by the number of devices \(2\)')
+
+
+def test_a_meta_run_aborted_in_training_keeps_its_spec(dirs, tmp_path, monkeypatch, capfd):
+  """train-meta writes meta_env.json before training: a run aborted mid-way (a second
+  Ctrl-C, SIGKILL) can still be evaluated and resumed. An existing spec is left alone
+  until training succeeds."""
+  from mjxnav import evaluation, runner
+
+  def abort(*a, **k):
+    raise KeyboardInterrupt
+  monkeypatch.setattr(runner, 'train', abort)
+  out = tmp_path / 'meta'
+  argv = ['train-meta', '--env', 'probe-obs-action', '--low', str(dirs['run']), str(dirs['run']),
+          '--n-steps', '3', '--out', str(out), '--no-progress']
+  assert cli.main(argv) == 130
+  spec = evaluation.read_meta_spec(out)
+  assert spec['low'] == [str(dirs['run'])] * 2 and spec['n_steps'] == 3
+  capfd.readouterr()
+  # A resume at another N is refused against the spec, before any training.
+  assert cli.main(argv[:-4] + ['2', '--out', str(out), '--resume']) == 2
+  _check_one_line('train-meta', capfd.readouterr().err,
+                  r'was trained with --low .* --n-steps 3; resume with the same')
+  assert evaluation.read_meta_spec(out)['n_steps'] == 3
