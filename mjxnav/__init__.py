@@ -31,6 +31,27 @@ if (_FLAG not in _os.environ.get('XLA_FLAGS', '') and not _os.environ.get('MJXNA
   _os.environ['XLA_FLAGS'] = (_os.environ.get('XLA_FLAGS', '') + f' {_FLAG}=false').strip()
 
 
+# mujoco picks its OpenGL backend when first imported, GLFW by default, and GLFW aborts
+# the whole process (no exception) where there is no display. So on a headless Linux
+# machine, and only while MUJOCO_GL is unset, use OSMesa or EGL where installed, else
+# none: the views that compare with `mujoco.Renderer` are then skipped, not fatal.
+def _headless_gl_backend() -> str | None:
+  import sys
+  if (_os.environ.get('MUJOCO_GL') or not sys.platform.startswith('linux')
+      or _os.environ.get('DISPLAY') or _os.environ.get('WAYLAND_DISPLAY')):
+    return None
+  import ctypes.util
+  for backend, lib in (('osmesa', 'OSMesa'), ('egl', 'EGL')):
+    if ctypes.util.find_library(lib):
+      return backend
+  return 'disable'
+
+
+_GL = _headless_gl_backend()
+if _GL:
+  _os.environ['MUJOCO_GL'] = _GL
+
+
 def make(name: str, **overrides):
   """Builds a registered env (see `mjxnav envs` for the names)."""
   from mjxnav import envs

@@ -90,6 +90,7 @@ def cmd_render(args):
     xs = np.linspace(course.start_x, course.goal_x, max(args.views, 1) + 1)[:-1]
     views = [(f'x = {x:.2f} m', np.array([x, 0.0]), None) for x in xs]
   pose = (*views[0][1], views[0][2] or 0.0)
+  gl_missing = False  # said once
   if renderer is not None and args.views > 0:
     render = jax.jit(renderer.render)
     make = jax.jit(env.make_data)
@@ -110,6 +111,10 @@ def cmd_render(args):
         ref = viz.mujoco_camera_image(env.mj_model, qpos, camera, rgb.shape[1], rgb.shape[0])
         if ref is not None:
           frames.append((f'{label}: mujoco.Renderer', ref))
+        elif not gl_missing:
+          gl_missing = True
+          print('mujoco.Renderer is unavailable here (no OpenGL: install libosmesa6, or set '
+                'MUJOCO_GL); drawing mjxnav\'s views only', file=sys.stderr)
   fig = viz.course_figure(course, title=f'{args.env}', frames=frames, pose=pose)
   print(viz.save_figure(fig, args.out))
 

@@ -723,3 +723,34 @@ def test_ids_and_camera_convention_match_mujoco_renderer(gl, random_scenes, wall
   both = np.isfinite(axial) & (seg == gl_seg) & (gl_seg >= 0)
   rel = np.abs(axial[both] - gl_depth[both]) / gl_depth[both]
   assert np.percentile(rel, 90) < 1e-3
+
+
+def test_headless_machine_gets_a_gl_backend_instead_of_an_abort(tmp_path):
+  """Without MUJOCO_GL and a display, mujoco's default (GLFW) aborts the process on the
+  first mujoco.Renderer; importing mjxnav first picks OSMesa or EGL where installed, or
+  none, and `viz.mujoco_camera_image` then shows the scene or returns None."""
+  import ctypes.util
+  import json
+  import os
+  import subprocess
+  import sys
+  script = '''
+import mjxnav, mujoco, os
+from mjxnav import viz
+m = mujoco.MjModel.from_xml_string("""<mujoco><worldbody><camera name="c" pos="0 0 1"/>
+  <geom type="sphere" size=".2" rgba="1 0 0 1"/></worldbody></mujoco>""")
+im = viz.mujoco_camera_image(m, m.qpos0, "c", 8, 6)
+print(os.environ["MUJOCO_GL"], "none" if im is None else im[3, 4].tolist())
+'''
+  env = {k: v for k, v in os.environ.items()
+         if k not in ('MUJOCO_GL', 'PYOPENGL_PLATFORM', 'DISPLAY', 'WAYLAND_DISPLAY')}
+  res = subprocess.run([sys.executable, '-c', script], env=env, capture_output=True,
+                       text=True, timeout=120)
+  assert res.returncode == 0, res.stderr[-2000:]  # GLFW's abort: -6
+  backend, pixel = res.stdout.strip().splitlines()[-1].split(' ', 1)
+  assert backend in ('osmesa', 'egl', 'disable')
+  if backend == 'osmesa':  # the sphere straight below the camera, lit: red only
+    r, g, b = json.loads(pixel)
+    assert r > 60 and g < 10 and b < 10, pixel
+  if not (ctypes.util.find_library('OSMesa') or ctypes.util.find_library('EGL')):
+    assert backend == 'disable' and pixel == 'none'
