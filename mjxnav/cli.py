@@ -190,6 +190,10 @@ def cmd_plot(args):
   if len(labels) != len(args.runs):
     raise ConfigError(f'--labels gives {len(labels)} labels for {len(args.runs)} runs')
   runs = [(label, runner.read_metrics(r)) for label, r in zip(labels, args.runs)]
+  empty = [r for r, (_, rows) in zip(args.runs, runs) if not rows]
+  if empty:
+    raise ConfigError(f'{", ".join(empty)}: metrics.jsonl holds no complete row yet '
+                      '(training logs one per chunk of iterations)')
   metrics = args.metrics or list(viz.CURVE_METRICS)
   known = set().union(*(set(row) for _, rows in runs for row in rows))
   missing = [m for m in metrics if m not in known]

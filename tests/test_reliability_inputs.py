@@ -148,6 +148,8 @@ CASES = [
      r'cannot resume with changed num_envs \(saved: num_envs=16\)'),
     ('ckpt-no-resume', 'train --env probe-obs-action --out {run_copy} ' + ' '.join(T),
      r'already holds checkpoints; pass resume=True \(--resume\)'),
+    ('plot-no-rows', 'plot {cut_metrics} --out {new}/p.png',
+     r'cut_metrics: metrics\.jsonl holds no complete row yet'),
     ('ckpt-not-meta', 'eval-table --env probe-obs-action --meta {run} --out {new}',
      r'has no meta_env\.json: is it a `mjxnav train-meta` run\?'),
     ('meta-spec-corrupt', 'eval-table --env probe-obs-action --meta {spec_corrupt} --out {new}',
@@ -199,6 +201,9 @@ def dirs(reference_run, tmp_path_factory):
   (ck / 'last' / '3200' / 'meta' / 'metadata').write_text('{"trunc')
   ck = copy('no_state')
   shutil.rmtree(ck / 'last' / '3200' / 'state')
+  d['cut_metrics'] = tmp / 'cut_metrics'  # cut by a crash in its first line
+  d['cut_metrics'].mkdir()
+  (d['cut_metrics'] / 'metrics.jsonl').write_text('{"env_steps": 10, "train/ret')
   for name, text in (('spec_corrupt', '{"low": ["pi1'), ('spec_incomplete', '{"env": "x"}')):
     d[name] = tmp / name
     d[name].mkdir()
