@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from typing import Any, Sequence
 
@@ -28,10 +29,18 @@ def _convert(field: dataclasses.Field, text: str, hints: dict[str, Any]) -> Any:
     raise ValueError(f'expected true/false, got {text!r}')
   if typ in (int, float, str):
     if typ is int:
-      value = float(text)
-      if value != int(value):
+      try:
+        value = float(text)  # accepts 1e6
+      except ValueError:
+        raise ValueError(f'expected an integer, got {text!r}') from None
+      if not math.isfinite(value) or value != int(value):
         raise ValueError(f'expected an integer, got {text!r}')
       return int(value)
+    if typ is float:
+      try:
+        return float(text)
+      except ValueError:
+        raise ValueError(f'expected a number, got {text!r}') from None
     return typ(text)
   if origin is tuple:
     items = [s for s in text.replace('(', '').replace(')', '').split(',') if s.strip()]
