@@ -454,7 +454,8 @@ def build_parser() -> argparse.ArgumentParser:
                  help='also evaluate every selector on these layouts of the course '
                       '(course_seed; e.g. layouts no policy trained on): '
                       'sweep_layouts.md, .json and .png, with the learned row minus each '
-                      'other row per layout and over all of them')
+                      'other row per layout, over all their episodes, and with the layouts '
+                      'as the samples (sweep_layouts_paired.json)')
   s.add_argument('--policies', nargs='+', metavar='NAME',
                  help='only these rows (fewer is faster; each plays the episodes it plays in '
                       'the full table): learned, region, ahead, sight, single, and each '

@@ -419,7 +419,8 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   layout's episode_ends_layout{seed}.png (rows hold `reached`). Where the learned
   meta-policy is a row, each other row holds `paired_learned_minus` (its layout's
   `hier.paired_difference`), and sweep_layouts_paired.json the same over every
-  layout's episodes together. The files are rewritten after each layout, so an
+  layout's episodes together ('pooled') and with the layouts as the samples
+  ('across_layouts', `across_layouts`, from two layouts on). The files are rewritten after each layout, so an
   interrupted sweep keeps the layouts it finished. Returns {'rows': [...],
   'paired_pooled': {name: ...}}.
   """
@@ -461,13 +462,15 @@ def _write_layouts(out: Path, rows: list[dict], by_layout: list[dict],
   # layouts episode by episode too.
   pooled = hier.paired_against({name: hier.concat_results([res[name] for res in by_layout])
                                 for name in by_layout[0]}, LEARNED)
+  across = {name: across_layouts(rows, name) for name in pooled} if len(by_layout) > 1 else {}
   md = format_layout_table(rows, env_name, episodes)
   if pooled:
-    md += '\n\n' + format_layout_paired(rows, pooled)
+    md += '\n\n' + format_layout_paired(rows, pooled, across)
   (out / 'sweep_layouts.json').write_text(json.dumps(rows, indent=1))
   if pooled:
     (out / 'sweep_layouts_paired.json').write_text(json.dumps(
-        {'reference': LEARNED, 'course_seeds': course_seeds, 'pooled': pooled}, indent=1))
+        {'reference': LEARNED, 'course_seeds': course_seeds, 'pooled': pooled,
+         **({'across_layouts': across} if across else {})}, indent=1))
   (out / 'sweep_layouts.md').write_text(md + '\n')
   _plot_layouts(rows, env_name, episodes, out / 'sweep_layouts.png', pooled)
   return pooled
@@ -502,24 +505,53 @@ def format_layout_table(rows: Sequence[dict], env_name: str = '', episodes: int 
   return head + '\n'.join(lines)
 
 
+def across_layouts(rows: Sequence[dict], name: str) -> dict[str, float]:
+  """The learned row's lead over row `name` with the layouts as the samples: the mean
+  of the per-layout differences and its Student-t 95% interval (layouts - 1 degrees of
+  freedom; NaN for one layout). The pooled interval (`paired_difference` over every
+  episode) says how sure the lead is on these layouts; this one, on another layout
+  drawn like them, and is the wider when the lead changes from layout to layout."""
+  from scipy import stats
+  diffs = [r['paired_learned_minus'] for r in rows
+           if r['policy'] == name and 'paired_learned_minus' in r]
+  n = len(diffs)
+  t = float(stats.t.ppf(0.975, n - 1)) if n > 1 else float('nan')
+
+  def half(x):
+    return float(t * np.std(x, ddof=1) / np.sqrt(n)) if n > 1 else float('nan')
+  dr = np.array([d['return_diff'] for d in diffs])
+  ds = np.array([d['success_diff'] for d in diffs])
+  return {'layouts': n, 'return_diff': float(dr.mean()), 'return_diff_ci95': half(dr),
+          'success_diff': float(ds.mean()), 'success_diff_ci95': half(ds),
+          'layouts_ahead_in_success': int((ds > 0).sum()),
+          'layouts_behind_in_success': int((ds < 0).sum())}
+
+
 def _paired_cell(d: dict) -> str:
   return (f'{d["return_diff"]:+.1f} ± {d["return_diff_ci95"]:.1f} / '
           f'{100 * d["success_diff"]:+.1f} ± {100 * d["success_diff_ci95"]:.1f} pts')
 
 
-def format_layout_paired(rows: Sequence[dict], pooled: dict[str, dict]) -> str:
-  """The learned row minus each other row per layout (rows' `paired_learned_minus`)
-  and over all layouts' episodes together (`pooled`), as markdown."""
+def format_layout_paired(rows: Sequence[dict], pooled: dict[str, dict],
+                         across: dict[str, dict] | None = None) -> str:
+  """The learned row minus each other row per layout (rows' `paired_learned_minus`),
+  over all layouts' episodes together (`pooled`) and, with `across`
+  (`across_layouts`), with the layouts as the samples; as markdown."""
   seeds = sorted({r['course_seed'] for r in rows})
   at = {(r['policy'], r['course_seed']): r['paired_learned_minus']
         for r in rows if 'paired_learned_minus' in r}
+  extra = bool(across)
   lines = [f'{LEARNED}, minus each other row, episode by episode: reward / success '
-           '(95% CI)', '',
-           '| against | ' + ' | '.join(f'layout {s}' for s in seeds) + ' | all layouts |',
-           '|---|' + '---|' * (len(seeds) + 1)]
+           '(95% CI)' + ('; the last column takes the layouts as the samples (Student t), '
+                         'for a layout not yet seen' if extra else ''), '',
+           '| against | ' + ' | '.join(f'layout {s}' for s in seeds) + ' | all layouts |' +
+           (' across layouts |' if extra else ''),
+           '|---|' + '---|' * (len(seeds) + 1 + extra)]
   for name, d in pooled.items():
     lines.append(f'| {name} | ' + ' | '.join(_paired_cell(at[(name, s)]) for s in seeds) +
-                 f' | {_paired_cell(d)} |')
+                 f' | {_paired_cell(d)} |' +
+                 (f' {_paired_cell(across[name])}, ahead on {across[name]["layouts_ahead_in_success"]}'
+                  f' of {across[name]["layouts"]} |' if extra else ''))
   return '\n'.join(lines)
 
 

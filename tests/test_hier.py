@@ -354,6 +354,14 @@ def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
   assert (tmp_path / 'sweep_layouts.png').stat().st_size > 0
   saved = json.loads((tmp_path / 'sweep_layouts_paired.json').read_text())
   assert saved['pooled'] == out['paired_pooled'] and saved['course_seeds'] == [1, 3]
+  # With the layouts as the samples: differences 17 and 15, mean 16, sample sd sqrt(2),
+  # 95% half-width t(0.975, 1 df) sqrt(2) / sqrt(2) = 12.706; success +1 on both.
+  across = saved['across_layouts']['pi1 alone']
+  assert across['layouts'] == 2 and across['return_diff'] == 16.0
+  np.testing.assert_allclose(across['return_diff_ci95'], 12.7062, atol=1e-3)
+  assert across['success_diff'] == 1.0 and across['success_diff_ci95'] == 0.0
+  assert across['layouts_ahead_in_success'] == 2
+  assert '| +16.0 ± 0.9 / +100.0 ± 0.0 pts | +16.0 ± 12.7 / +100.0 ± 0.0 pts, ahead on 2 of 2 |' in md
   with pytest.raises(ConfigError, match='repeat'):
     evaluation.sweep_layouts('probe', ['pi1'], None, str(tmp_path), [2, 2])
 
@@ -371,7 +379,7 @@ def test_an_interrupted_layout_sweep_keeps_the_layouts_it_finished(monkeypatch, 
   assert {r['course_seed'] for r in rows} == {1}
   assert {r['policy']: r['return_mean'] for r in rows}['pi1 alone'] == -5.0
   saved = json.loads((tmp_path / 'sweep_layouts_paired.json').read_text())
-  assert saved['course_seeds'] == [1]
+  assert saved['course_seeds'] == [1] and 'across_layouts' not in saved  # one layout: no spread
   assert saved['pooled']['pi1 alone']['return_diff'] == 17.0   # 12 - (-5), as above
   assert '| pi1 alone | -5.0 ± 0.0 / 0.0% | -5.0 | 0.0% |' in (tmp_path / 'sweep_layouts.md').read_text()
 
