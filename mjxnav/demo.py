@@ -56,11 +56,14 @@ def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
   n_steps = 5
   meta = hier.build_meta_env(ENV, low, n_steps, env_kwargs={'random_start_fraction': 0.5})
   meta_dir = out / 'meta'
-  steps = 2_048 if quick else 12_288
+  # A step budget, not a time limit: the outcome is then the same on a slow machine as
+  # on a fast one (a 45 s limit gave 3,072 meta-steps and ~50% success on an idle
+  # 2-core machine, 2,048 steps and 0% on a busy one). Seeds 0-4 at 3,072: 45-67.5%.
+  steps = 1_024 if quick else 3_072
   t0 = time.perf_counter()
   # A smaller network than the paper's (same layout: 3 conv + 2 dense, dueling) keeps
   # the CPU demo within minutes; the GPU runs use the paper-sized one.
-  res = runner.train(meta, out_dir=meta_dir, resume=True, time_limit_s=45 if not quick else 30,
+  res = runner.train(meta, out_dir=meta_dir, resume=True,
                      overrides=[f'total_steps={steps}', 'num_envs=32', 'burn_in=512',
                                 'replay_size=8192', 'batch_size=32',
                                 'updates_per_iteration=1', 'iterations_per_chunk=32',
