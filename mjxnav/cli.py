@@ -455,7 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
                       '(course_seed; e.g. layouts no policy trained on): '
                       'sweep_layouts.md, .json and .png, with the learned row minus each '
                       'other row per layout, over all their episodes, and with the layouts '
-                      'as the samples (sweep_layouts_paired.json)')
+                      'as the samples (sweep_layouts_paired.json); run again into the same '
+                      '--out (interrupted, or with more layouts), a layout evaluated before '
+                      'with the same policies and settings is read back from layouts/')
   s.add_argument('--policies', nargs='+', metavar='NAME',
                  help='only these rows (fewer is faster; each plays the episodes it plays in '
                       'the full table): learned, region, ahead, sight, single, and each '

@@ -22,6 +22,7 @@ which blocks they entered, and where and under which policy they ended.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -420,8 +421,12 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   meta-policy is a row, each other row holds `paired_learned_minus` (its layout's
   `hier.paired_difference`), and sweep_layouts_paired.json the same over every
   layout's episodes together ('pooled') and with the layouts as the samples
-  ('across_layouts', `across_layouts`, from two layouts on). The files are rewritten after each layout, so an
-  interrupted sweep keeps the layouts it finished. Returns {'rows': [...],
+  ('across_layouts', `across_layouts`, from two layouts on). The files are rewritten
+  after each layout, so an interrupted sweep keeps the layouts it finished, and each
+  layout's episodes go to layouts/layout{seed}.npz: run again into the same `out_dir`
+  (interrupted, or with more layouts), a layout evaluated before with the same
+  policies (checkpoints unchanged) and settings is read back, not evaluated again.
+  Returns {'rows': [...],
   'paired_pooled': {name: ...}}.
   """
   course_seeds = check_course_seeds(course_seeds)
@@ -433,9 +438,19 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   for cs in course_seeds:
-    meta, selectors, names = build(env_name, low, n_steps, meta_dir, single,
-                                   {**base_kwargs, 'course_seed': cs}, policies=policies)
-    res = hier.make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
+    kwargs = {**base_kwargs, 'course_seed': cs}
+    key = _layout_key(env_name, low, meta_dir, single, kwargs, n_steps, episodes, seed,
+                      policies)
+    cache = out / 'layouts' / f'layout{cs}.npz'
+    res = _read_layout(cache, key)
+    if res is not None:
+      print(f'layout {cs}: evaluated before with the same policies and settings '
+            f'({cache}); not again')
+    meta, selectors, names = build(env_name, low, n_steps, meta_dir, single, kwargs,
+                                   policies=policies)
+    if res is None:
+      res = hier.make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
+      _write_layout(cache, key, res)
     by_layout.append(res)
     course = getattr(meta.env, 'course', None)
     reached = reached_blocks(res, course) if hasattr(course, 'region_spans') else {}
@@ -452,6 +467,59 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
     pooled = _write_layouts(out, rows, by_layout, course_seeds[:len(by_layout)],
                             env_name, episodes)
   return {'rows': rows, 'paired_pooled': pooled}
+
+
+def _fingerprint(spec: str | None):
+  """What identifies a policy for `_layout_key`: its name, or a run directory's path
+  and the newest modification time under its checkpoints (a retrained run differs)."""
+  if spec is None:
+    return None
+  path = Path(hier.resolve_run_dir(spec))
+  if not path.is_dir():
+    return spec
+  root = path / 'checkpoints' if (path / 'checkpoints').is_dir() else path
+  newest = max((f.stat().st_mtime_ns for f in root.rglob('*') if f.is_file()), default=0)
+  return [str(path.resolve()), newest]
+
+
+def _layout_key(env_name, low, meta_dir, single, env_kwargs, n_steps, episodes, seed,
+                policies) -> str:
+  """Everything one layout's results depend on, as a string to compare."""
+  return json.dumps({'env': env_name, 'low': [_fingerprint(s) for s in low],
+                     'meta': _fingerprint(meta_dir), 'single': _fingerprint(single),
+                     'env_kwargs': env_kwargs, 'n_steps': n_steps, 'episodes': episodes,
+                     'seed': seed, 'policies': list(policies) if policies else None,
+                     'devices': jax.device_count()}, sort_keys=True, default=str)
+
+
+_RESULT_FIELDS = tuple(f.name for f in dataclasses.fields(hier.EvalResult) if f.name != 'name')
+
+
+def _write_layout(path: Path, key: str, results: dict) -> None:
+  """One layout's results, so that a sweep run again (interrupted, or with more
+  layouts) need not evaluate it again; written whole or not at all."""
+  path.parent.mkdir(parents=True, exist_ok=True)
+  tmp = path.with_name(path.stem + '.tmp.npz')
+  np.savez_compressed(tmp, key=np.array(key), policies=np.array(list(results)),
+                      **{f: np.stack([getattr(r, f) for r in results.values()])
+                         for f in _RESULT_FIELDS})
+  os.replace(tmp, path)
+
+
+def _read_layout(path: Path, key: str) -> dict | None:
+  """`_write_layout`'s results if `path` holds them for `key`; None if absent, made
+  with other policies or settings, or unreadable (then the layout is evaluated again)."""
+  if not path.exists():
+    return None
+  try:
+    with np.load(path, allow_pickle=False) as f:
+      if str(f['key']) != key:
+        return None
+      return {str(name): hier.EvalResult(str(name), **{k: f[k][i] for k in _RESULT_FIELDS})
+              for i, name in enumerate(f['policies'])}
+  except Exception as e:  # noqa: BLE001 - a truncated or foreign file: evaluate again
+    print(f'note: could not read {path} ({type(e).__name__}); evaluating that layout again')
+    return None
 
 
 def _write_layouts(out: Path, rows: list[dict], by_layout: list[dict],

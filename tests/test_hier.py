@@ -384,6 +384,44 @@ def test_an_interrupted_layout_sweep_keeps_the_layouts_it_finished(monkeypatch, 
   assert '| pi1 alone | -5.0 ± 0.0 / 0.0% | -5.0 | 0.0% |' in (tmp_path / 'sweep_layouts.md').read_text()
 
 
+def test_a_layout_sweep_run_again_evaluates_only_what_it_lacks(monkeypatch, tmp_path, capsys):
+  """Interrupted during layout 3, then run again with layouts 1, 3: only layout 3 is
+  evaluated, and the files equal those of one uninterrupted run. Other settings, or an
+  unreadable layout file, evaluate again."""
+  from mjxnav import evaluation
+  evaluated = []
+  make = hier.make_evaluator
+
+  def counting(meta, selectors, episodes, **kw):
+    evaluated.append((meta.env.boundary, episodes))
+    return make(meta, selectors, episodes, **kw)
+  monkeypatch.setattr(hier, 'make_evaluator', counting)
+  kw = dict(episodes=3, env_kwargs={'obs': 'x'}, n_steps=1)
+  monkeypatch.setattr(evaluation, 'build', _layout_probe_build([], stop_at=3))
+  with pytest.raises(KeyboardInterrupt):
+    evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'a'), [1, 3], **kw)
+  assert evaluated == [(5, 3)] and (tmp_path / 'a' / 'layouts' / 'layout1.npz').exists()
+  monkeypatch.setattr(evaluation, 'build', _layout_probe_build([]))
+  again = evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'a'), [1, 3], **kw)
+  assert evaluated == [(5, 3), (7, 3)]             # layout 3 only (boundary 4 + seed)
+  assert 'layout 1: evaluated before' in capsys.readouterr().out
+  once = evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'b'), [1, 3], **kw)
+  assert again['rows'] == once['rows'] and again['paired_pooled'] == once['paired_pooled']
+  for name in ('sweep_layouts.json', 'sweep_layouts.md', 'sweep_layouts_paired.json'):
+    assert (tmp_path / 'a' / name).read_text() == (tmp_path / 'b' / name).read_text(), name
+  # More episodes are other results: layout 1 is evaluated again, and replaced.
+  del evaluated[:]
+  evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'a'), [1], **{**kw, 'episodes': 4})
+  assert evaluated == [(5, 4)]
+  # A truncated file is evaluated again, with a note, and gives the same rows.
+  cache = tmp_path / 'b' / 'layouts' / 'layout1.npz'
+  cache.write_bytes(cache.read_bytes()[:100])
+  del evaluated[:]
+  redone = evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'b'), [1, 3], **kw)
+  assert evaluated == [(5, 3)] and 'could not read' in capsys.readouterr().out
+  assert redone['rows'] == once['rows']
+
+
 def test_a_subset_of_the_table_plays_the_same_episodes():
   """`policies=` keeps rows by short name, in the table's order; a kept row's
   episodes are those of the full table (episode i has key i under every selector)."""
