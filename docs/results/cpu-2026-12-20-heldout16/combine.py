@@ -37,7 +37,10 @@ def pooled_from_layouts(diffs: list[dict]) -> dict:
 
 
 def main(out_dir, *run_dirs):
-  rows = [r for d in run_dirs for r in json.loads((Path(d) / 'sweep_layouts.json').read_text())]
+  # A layout evaluated by two runs (run from both ends of the list) counts once.
+  rows = list({(r['course_seed'], r['policy']): r for d in run_dirs
+               for r in json.loads((Path(d) / 'sweep_layouts.json').read_text())}.values())
+  rows.sort(key=lambda r: r['course_seed'])
   seeds = [r['course_seed'] for r in rows]
   episodes = {r['episodes'] for r in rows}
   assert len(episodes) == 1, episodes
