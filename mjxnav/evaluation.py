@@ -219,14 +219,15 @@ EPISODE_FIELDS = ('returns', 'success', 'length', 'collision', 'end_xy', 'end_pr
                   'end_active')
 
 
-def write_episodes(results, path) -> Path:
+def write_episodes(results, path, fields: Sequence[str] = EPISODE_FIELDS, **extra) -> Path:
   """Every episode's outcome, for analyses the table does not make (e.g. paired
   comparisons: episode i starts from the same key under every policy, and a row's
   episodes do not depend on the other rows evaluated with it). `policies` (S,) names
-  the rows; each field is (S, E, ...) as in `hier.EvalResult`."""
-  np.savez_compressed(path, policies=np.array(list(results)),
+  the rows; each of `fields` is (S, E, ...) as in `hier.EvalResult`; `extra` arrays
+  are stored beside them."""
+  np.savez_compressed(path, policies=np.array(list(results)), **extra,
                       **{f: np.stack([getattr(r, f) for r in results.values()])
-                         for f in EPISODE_FIELDS})
+                         for f in fields})
   return Path(path)
 
 
@@ -500,10 +501,7 @@ def _write_layout(path: Path, key: str, results: dict) -> None:
   layouts) need not evaluate it again; written whole or not at all."""
   path.parent.mkdir(parents=True, exist_ok=True)
   tmp = path.with_name(path.stem + '.tmp.npz')
-  np.savez_compressed(tmp, key=np.array(key), policies=np.array(list(results)),
-                      **{f: np.stack([getattr(r, f) for r in results.values()])
-                         for f in _RESULT_FIELDS})
-  os.replace(tmp, path)
+  os.replace(write_episodes(results, tmp, _RESULT_FIELDS, key=np.array(key)), path)
 
 
 def _read_layout(path: Path, key: str) -> dict | None:
