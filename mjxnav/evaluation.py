@@ -23,6 +23,7 @@ which blocks they entered, and where and under which policy they ended.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import time
@@ -471,16 +472,20 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
 
 
 def _fingerprint(spec: str | None):
-  """What identifies a policy for `_layout_key`: its name, or a run directory's path
-  and the newest modification time under its checkpoints (a retrained run differs)."""
+  """What identifies a policy for `_layout_key`: its name, or a digest of a run
+  directory's checkpoints and settings files (a retrained run differs; the same run
+  copied or cloned elsewhere does not)."""
   if spec is None:
     return None
   path = Path(hier.resolve_run_dir(spec))
   if not path.is_dir():
     return spec
-  root = path / 'checkpoints' if (path / 'checkpoints').is_dir() else path
-  newest = max((f.stat().st_mtime_ns for f in root.rglob('*') if f.is_file()), default=0)
-  return [str(path.resolve()), newest]
+  files = sorted([*path.glob('*.json'), *(f for f in (path / 'checkpoints').rglob('*') if f.is_file())])
+  digest = hashlib.sha256()
+  for f in files:
+    digest.update(str(f.relative_to(path)).encode() + b'\0')
+    digest.update(hashlib.sha256(f.read_bytes()).digest())
+  return digest.hexdigest()
 
 
 def _layout_key(env_name, low, meta_dir, single, env_kwargs, n_steps, episodes, seed,

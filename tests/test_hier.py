@@ -422,6 +422,29 @@ def test_a_layout_sweep_run_again_evaluates_only_what_it_lacks(monkeypatch, tmp_
   assert redone['rows'] == once['rows']
 
 
+def test_a_cached_layout_is_keyed_by_checkpoint_contents_not_paths(tmp_path):
+  """The same run copied elsewhere (a fresh clone) keys the same layouts; one changed
+  checkpoint byte (a retrained run) or settings file does not."""
+  import shutil
+  from mjxnav import evaluation
+  run = tmp_path / 'a'
+  (run / 'checkpoints' / 'best' / '7').mkdir(parents=True)
+  (run / 'meta_env.json').write_text('{"n_steps": 2}')
+  (run / 'metrics.jsonl').write_text('{}')
+  weights = run / 'checkpoints' / 'best' / '7' / 'params'
+  weights.write_bytes(bytes(range(256)))
+  copy = tmp_path / 'b'
+  shutil.copytree(run, copy)
+  (copy / 'metrics.jsonl').write_text('{"more": 1}')   # logs are not the policy
+  assert evaluation._fingerprint(str(run)) == evaluation._fingerprint(str(copy))
+  weights.write_bytes(bytes(range(255)) + b'x')
+  assert evaluation._fingerprint(str(run)) != evaluation._fingerprint(str(copy))
+  before = evaluation._fingerprint(str(copy))
+  (copy / 'meta_env.json').write_text('{"n_steps": 3}')  # the meta-env's settings are
+  assert evaluation._fingerprint(str(copy)) != before
+  assert evaluation._fingerprint('pi1') == 'pi1' and evaluation._fingerprint(None) is None
+
+
 def test_a_subset_of_the_table_plays_the_same_episodes():
   """`policies=` keeps rows by short name, in the table's order; a kept row's
   episodes are those of the full table (episode i has key i under every selector)."""
