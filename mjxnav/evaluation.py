@@ -439,10 +439,12 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   by_layout = []
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
+  # Read once: a run's checkpoints are tens of MB.
+  fingerprints = {'low': [_fingerprint(s) for s in low], 'meta': _fingerprint(meta_dir),
+                  'single': _fingerprint(single)}
   for cs in course_seeds:
     kwargs = {**base_kwargs, 'course_seed': cs}
-    key = _layout_key(env_name, low, meta_dir, single, kwargs, n_steps, episodes, seed,
-                      policies)
+    key = _layout_key(env_name, fingerprints, kwargs, n_steps, episodes, seed, policies)
     cache = out / 'layouts' / f'layout{cs}.npz'
     res = _read_layout(cache, key)
     if res is not None:
@@ -488,11 +490,11 @@ def _fingerprint(spec: str | None):
   return digest.hexdigest()
 
 
-def _layout_key(env_name, low, meta_dir, single, env_kwargs, n_steps, episodes, seed,
+def _layout_key(env_name, fingerprints, env_kwargs, n_steps, episodes, seed,
                 policies) -> str:
-  """Everything one layout's results depend on, as a string to compare."""
-  return json.dumps({'env': env_name, 'low': [_fingerprint(s) for s in low],
-                     'meta': _fingerprint(meta_dir), 'single': _fingerprint(single),
+  """Everything one layout's results depend on, as a string to compare
+  (`fingerprints`: {'low': [...], 'meta': ..., 'single': ...} of `_fingerprint`)."""
+  return json.dumps({'env': env_name, **fingerprints,
                      'env_kwargs': env_kwargs, 'n_steps': n_steps, 'episodes': episodes,
                      'seed': seed, 'policies': list(policies) if policies else None,
                      'devices': jax.device_count()}, sort_keys=True, default=str)
