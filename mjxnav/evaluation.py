@@ -486,7 +486,8 @@ def _fingerprint(spec: str | None):
   digest = hashlib.sha256()
   for f in files:
     digest.update(str(f.relative_to(path)).encode() + b'\0')
-    digest.update(hashlib.sha256(f.read_bytes()).digest())
+    with open(f, 'rb') as fh:  # streamed: a last checkpoint holds ~27 MB
+      digest.update(hashlib.file_digest(fh, 'sha256').digest())
   return digest.hexdigest()
 
 

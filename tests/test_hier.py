@@ -440,7 +440,7 @@ def test_a_cached_layout_is_keyed_by_checkpoint_contents_not_paths(tmp_path):
   weights.write_bytes(bytes(range(255)) + b'x')
   assert evaluation._fingerprint(str(run)) != evaluation._fingerprint(str(copy))
   before = evaluation._fingerprint(str(copy))
-  (copy / 'meta_env.json').write_text('{"n_steps": 3}')  # the meta-env's settings are
+  (copy / 'meta_env.json').write_text('{"n_steps": 3}')  # settings are part of the policy
   assert evaluation._fingerprint(str(copy)) != before
   assert evaluation._fingerprint('pi1') == 'pi1' and evaluation._fingerprint(None) is None
 
