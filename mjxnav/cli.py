@@ -438,7 +438,10 @@ def build_parser() -> argparse.ArgumentParser:
                                  'blocks reached in table.md. Where the learned '
                                  'meta-policy is a row, table.md also gives it minus '
                                  'each other row, episode by episode, with 95% '
-                                 'intervals (all rows play the same episodes).')
+                                 'intervals (all rows play the same episodes). Run '
+                                 'again into the same --out with the same policies and '
+                                 'settings, the table\'s episodes are read back from '
+                                 'layouts/table.npz, not evaluated again.')
   _add_env(s)
   _env_options(s)
   s.add_argument('--meta', help='train-meta run directory (the learned meta-policy)')

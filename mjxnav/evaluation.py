@@ -164,7 +164,9 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   """Runs the table's sweep and writes its outputs into `out_dir`. Returns results.
 
   `policies`: only these rows (short names: learned, region, ahead, sight, single,
-  pi1, ...; `short_name`); default all.
+  pi1, ...; `short_name`); default all. The episodes also go to layouts/table.npz:
+  run again into the same `out_dir` with the same policies (checkpoints unchanged)
+  and settings, they are read back, not evaluated again (the video is made again).
   """
   if episodes < 1 or table_episodes < 1:
     raise ConfigError('episodes and table_episodes must be >= 1')
@@ -175,12 +177,26 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
     print(f'note: the meta-policy was trained with N={spec["n_steps"]}, evaluated at N={n_steps}')
   meta, selectors, names = build(env_name, low, n_steps, meta_dir, single, env_kwargs,
                                  policies=policies)
-  evaluate = hier.make_evaluator(meta, selectors, episodes, max_meta_steps=max_meta_steps)
-  t0 = time.perf_counter()
-  results = evaluate(jax.random.PRNGKey(seed))
-  wall = time.perf_counter() - t0
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
+  # Run again into the same out_dir (e.g. after a layout sweep behind it was
+  # interrupted), the table's episodes are read back, not evaluated again.
+  fingerprints = {'low': [_fingerprint(s) for s in low], 'meta': _fingerprint(meta_dir),
+                  'single': _fingerprint(single)}
+  key = _layout_key(env_name, fingerprints, env_kwargs, n_steps, episodes, seed, policies,
+                    max_meta_steps=max_meta_steps)
+  cache = out / 'layouts' / 'table.npz'
+  t0 = time.perf_counter()
+  results = _read_layout(cache, key)
+  cached = results is not None
+  if cached:
+    print(f'the table was evaluated before with the same policies and settings ({cache}); '
+          'not again')
+  else:
+    evaluate = hier.make_evaluator(meta, selectors, episodes, max_meta_steps=max_meta_steps)
+    results = evaluate(jax.random.PRNGKey(seed))
+    _write_layout(cache, key, results)
+  wall = time.perf_counter() - t0
   table = hier.format_table(results, first=table_episodes)
   header = (f'{env_name}, N = {n_steps}, {episodes} episodes per policy '
             f'(first {table_episodes} as in the paper), seed {seed}\n\n')
@@ -190,6 +206,8 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
             'low': list(low), 'single': single, 'meta_dir': meta_dir,
             'wall_s_incl_compile': wall, 'device': str(jax.devices()[0]),
             'results': summary}
+  if cached:
+    record['read_back_from'] = str(cache)  # then the wall time is the read's
   if LEARNED in results and len(results) > 1:
     # Every row plays the same episodes, so the learned row's lead over each other row
     # has an interval of its own, tighter than the two rows' intervals side by side.
@@ -492,13 +510,14 @@ def _fingerprint(spec: str | None):
 
 
 def _layout_key(env_name, fingerprints, env_kwargs, n_steps, episodes, seed,
-                policies) -> str:
+                policies, **settings) -> str:
   """Everything one layout's results depend on, as a string to compare
-  (`fingerprints`: {'low': [...], 'meta': ..., 'single': ...} of `_fingerprint`)."""
+  (`fingerprints`: {'low': [...], 'meta': ..., 'single': ...} of `_fingerprint`;
+  `settings`: any other evaluator options, e.g. max_meta_steps)."""
   return json.dumps({'env': env_name, **fingerprints,
                      'env_kwargs': env_kwargs, 'n_steps': n_steps, 'episodes': episodes,
                      'seed': seed, 'policies': list(policies) if policies else None,
-                     'devices': jax.device_count()}, sort_keys=True, default=str)
+                     'devices': jax.device_count(), **settings}, sort_keys=True, default=str)
 
 
 _RESULT_FIELDS = tuple(f.name for f in dataclasses.fields(hier.EvalResult) if f.name != 'name')

@@ -523,6 +523,36 @@ def test_eval_table_writes_where_episodes_end(monkeypatch, tmp_path):
   assert (tmp_path / 'episode_ends.png').stat().st_size > 0
 
 
+def test_eval_table_run_again_reads_its_episodes_back(monkeypatch, tmp_path, capsys):
+  """Run again into the same --out with the same settings (say, after a layout sweep
+  behind it was interrupted), the table is not evaluated again and its files are the
+  same; other settings (more episodes, a longer episode cap) evaluate again."""
+  from mjxnav import evaluation
+  env = RegionProbe()
+  meta = hier.MetaEnv(env, [hier.ConstantPolicy(0, 'pi1'), hier.ConstantPolicy(1, 'pi2')], 3)
+  selectors = {evaluation.HANDCRAFTED: hier.region_selector([0, 1]),
+               'pi1 alone': hier.constant_selector(0)}
+  monkeypatch.setattr(evaluation, 'build', lambda *a, **k: (meta, selectors, ['pi1', 'pi2']))
+  evaluated = []
+  make = hier.make_evaluator
+
+  def counting(meta, selectors, episodes, **kw):
+    evaluated.append(episodes)
+    return make(meta, selectors, episodes, **kw)
+  monkeypatch.setattr(hier, 'make_evaluator', counting)
+  kw = dict(n_steps=3, episodes=3, table_episodes=2, video=False)
+  first = evaluation.eval_table('probe', ['pi1', 'pi2'], None, str(tmp_path), **kw)
+  files = {n: (tmp_path / n).read_bytes() for n in ('table.md', 'episodes.npz')}
+  again = evaluation.eval_table('probe', ['pi1', 'pi2'], None, str(tmp_path), **kw)
+  assert evaluated == [3] and 'evaluated before' in capsys.readouterr().out
+  assert again['results'] == first['results'] and 'read_back_from' in again
+  assert {n: (tmp_path / n).read_bytes() for n in files} == files
+  evaluation.eval_table('probe', ['pi1', 'pi2'], None, str(tmp_path), **{**kw, 'episodes': 4})
+  evaluation.eval_table('probe', ['pi1', 'pi2'], None, str(tmp_path), **{**kw, 'episodes': 4},
+                        max_meta_steps=2)
+  assert evaluated == [3, 4, 4]
+
+
 def test_replicate_summary_by_hand(tmp_path):
   # Two runs of the table; the second adds a baseline and has held-out layouts.
   from experiments import summarize_seeds
