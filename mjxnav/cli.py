@@ -441,7 +441,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  'intervals (all rows play the same episodes). Run '
                                  'again into the same --out with the same policies and '
                                  'settings, the table\'s episodes are read back from '
-                                 'layouts/table.npz, not evaluated again.')
+                                 'its episodes.npz, not evaluated again.')
   _add_env(s)
   _env_options(s)
   s.add_argument('--meta', help='train-meta run directory (the learned meta-policy)')

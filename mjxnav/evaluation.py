@@ -164,9 +164,9 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   """Runs the table's sweep and writes its outputs into `out_dir`. Returns results.
 
   `policies`: only these rows (short names: learned, region, ahead, sight, single,
-  pi1, ...; `short_name`); default all. The episodes also go to layouts/table.npz:
-  run again into the same `out_dir` with the same policies (checkpoints unchanged)
-  and settings, they are read back, not evaluated again (the video is made again).
+  pi1, ...; `short_name`); default all. Run again into the same `out_dir` with the
+  same policies (checkpoints unchanged) and settings, the episodes are read back from
+  its episodes.npz, not evaluated again (the video is made again).
   """
   if episodes < 1 or table_episodes < 1:
     raise ConfigError('episodes and table_episodes must be >= 1')
@@ -180,14 +180,14 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   # Run again into the same out_dir (e.g. after a layout sweep behind it was
-  # interrupted), the table's episodes are read back, not evaluated again.
+  # interrupted), the table's episodes are read back from episodes.npz.
   fingerprints = {'low': [_fingerprint(s) for s in low], 'meta': _fingerprint(meta_dir),
                   'single': _fingerprint(single)}
-  key = _layout_key(env_name, fingerprints, env_kwargs, n_steps, episodes, seed, policies,
+  key = _results_key(env_name, fingerprints, env_kwargs, n_steps, episodes, seed, policies,
                     max_meta_steps=max_meta_steps)
-  cache = out / 'layouts' / 'table.npz'
+  cache = out / 'episodes.npz'
   t0 = time.perf_counter()
-  results = _read_layout(cache, key)
+  results = _load_results(cache, key)
   cached = results is not None
   if cached:
     print(f'the table was evaluated before with the same policies and settings ({cache}); '
@@ -195,7 +195,7 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   else:
     evaluate = hier.make_evaluator(meta, selectors, episodes, max_meta_steps=max_meta_steps)
     results = evaluate(jax.random.PRNGKey(seed))
-    _write_layout(cache, key, results)
+    _save_results(cache, key, results)
   wall = time.perf_counter() - t0
   table = hier.format_table(results, first=table_episodes)
   header = (f'{env_name}, N = {n_steps}, {episodes} episodes per policy '
@@ -221,7 +221,7 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
       table += '\n\n' + format_reached(record['reached'])
   (out / 'table.md').write_text(header + table + '\n')
   (out / 'results.json').write_text(json.dumps(record, indent=1))
-  files = [out / 'table.md', out / 'results.json', write_episodes(results, out / 'episodes.npz')]
+  files = [out / 'table.md', out / 'results.json', cache]
   # Only the low-level policies: the single compound policy is run alone, never picked.
   files.append(write_activation_maps(meta, results, names[:len(low)], out / 'activation_map.png'))
   if ends:
@@ -462,9 +462,9 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
                   'single': _fingerprint(single)}
   for cs in course_seeds:
     kwargs = {**base_kwargs, 'course_seed': cs}
-    key = _layout_key(env_name, fingerprints, kwargs, n_steps, episodes, seed, policies)
+    key = _results_key(env_name, fingerprints, kwargs, n_steps, episodes, seed, policies)
     cache = out / 'layouts' / f'layout{cs}.npz'
-    res = _read_layout(cache, key)
+    res = _load_results(cache, key)
     if res is not None:
       print(f'layout {cs}: evaluated before with the same policies and settings '
             f'({cache}); not again')
@@ -472,7 +472,7 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
                                    policies=policies)
     if res is None:
       res = hier.make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
-      _write_layout(cache, key, res)
+      _save_results(cache, key, res)
     by_layout.append(res)
     course = getattr(meta.env, 'course', None)
     reached = reached_blocks(res, course) if hasattr(course, 'region_spans') else {}
@@ -492,7 +492,7 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
 
 
 def _fingerprint(spec: str | None):
-  """What identifies a policy for `_layout_key`: its name, or a digest of a run
+  """What identifies a policy for `_results_key`: its name, or a digest of a run
   directory's checkpoints and settings files (a retrained run differs; the same run
   copied or cloned elsewhere does not)."""
   if spec is None:
@@ -509,9 +509,9 @@ def _fingerprint(spec: str | None):
   return digest.hexdigest()
 
 
-def _layout_key(env_name, fingerprints, env_kwargs, n_steps, episodes, seed,
+def _results_key(env_name, fingerprints, env_kwargs, n_steps, episodes, seed,
                 policies, **settings) -> str:
-  """Everything one layout's results depend on, as a string to compare
+  """Everything an evaluation's results depend on, as a string to compare
   (`fingerprints`: {'low': [...], 'meta': ..., 'single': ...} of `_fingerprint`;
   `settings`: any other evaluator options, e.g. max_meta_steps)."""
   return json.dumps({'env': env_name, **fingerprints,
@@ -523,27 +523,29 @@ def _layout_key(env_name, fingerprints, env_kwargs, n_steps, episodes, seed,
 _RESULT_FIELDS = tuple(f.name for f in dataclasses.fields(hier.EvalResult) if f.name != 'name')
 
 
-def _write_layout(path: Path, key: str, results: dict) -> None:
-  """One layout's results, so that a sweep run again (interrupted, or with more
-  layouts) need not evaluate it again; written whole or not at all."""
+def _save_results(path: Path, key: str, results: dict) -> None:
+  """An evaluation's results (every `hier.EvalResult` field, as `write_episodes`
+  lays them out) with their `_results_key`, so that a table or a layout sweep run
+  again (interrupted, or with more layouts) need not evaluate them again; written
+  whole or not at all."""
   path.parent.mkdir(parents=True, exist_ok=True)
   tmp = path.with_name(path.stem + '.tmp.npz')
   os.replace(write_episodes(results, tmp, _RESULT_FIELDS, key=np.array(key)), path)
 
 
-def _read_layout(path: Path, key: str) -> dict | None:
-  """`_write_layout`'s results if `path` holds them for `key`; None if absent, made
-  with other policies or settings, or unreadable (then the layout is evaluated again)."""
+def _load_results(path: Path, key: str) -> dict | None:
+  """`_save_results`'s results if `path` holds them for `key`; None if absent, made
+  with other policies or settings, or unreadable (then it is evaluated again)."""
   if not path.exists():
     return None
   try:
     with np.load(path, allow_pickle=False) as f:
-      if str(f['key']) != key:
+      if 'key' not in f.files or str(f['key']) != key:  # no key: an older version's file
         return None
       return {str(name): hier.EvalResult(str(name), **{k: f[k][i] for k in _RESULT_FIELDS})
               for i, name in enumerate(f['policies'])}
   except Exception as e:  # noqa: BLE001 - a truncated or foreign file: evaluate again
-    print(f'note: could not read {path} ({type(e).__name__}); evaluating that layout again')
+    print(f'note: could not read {path} ({type(e).__name__}); evaluating again')
     return None
 
 

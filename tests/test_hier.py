@@ -551,6 +551,11 @@ def test_eval_table_run_again_reads_its_episodes_back(monkeypatch, tmp_path, cap
   evaluation.eval_table('probe', ['pi1', 'pi2'], None, str(tmp_path), **{**kw, 'episodes': 4},
                         max_meta_steps=2)
   assert evaluated == [3, 4, 4]
+  # An episodes.npz without a key (an older version's) is evaluated again.
+  evaluation.write_episodes(make(meta, selectors, 3)(jax.random.PRNGKey(0)),
+                            tmp_path / 'episodes.npz')
+  evaluation.eval_table('probe', ['pi1', 'pi2'], None, str(tmp_path), **kw)
+  assert evaluated == [3, 4, 4, 3]
 
 
 def test_replicate_summary_by_hand(tmp_path):
