@@ -440,8 +440,9 @@ def build_parser() -> argparse.ArgumentParser:
                                  'each other row, episode by episode, with 95% '
                                  'intervals (all rows play the same episodes). Run '
                                  'again into the same --out with the same policies and '
-                                 'settings, the table\'s episodes are read back from '
-                                 'its episodes.npz, not evaluated again.')
+                                 'settings, what was evaluated before (the table\'s '
+                                 'episodes.npz, sweep_n/, layouts/) is read back, not '
+                                 'evaluated again.')
   _add_env(s)
   _env_options(s)
   s.add_argument('--meta', help='train-meta run directory (the learned meta-policy)')

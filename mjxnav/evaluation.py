@@ -708,25 +708,39 @@ def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: st
   deciding more or less often (the paper never studies N). The region switcher and,
   where the env has one, the sight switcher do not depend on N's meaning (the
   look-ahead's distance does, and is left out). Every N and every selector run in
-  one compiled sweep (`hier.make_n_sweep`).
+  one compiled sweep (`hier.make_n_sweep`). Each N's episodes go to
+  sweep_n/n{N}.npz: run again into the same `out_dir` with the same policies and
+  settings (the same N values), they are read back, not evaluated again.
   """
   spec = read_meta_spec(meta_dir) if meta_dir else {}
   env_kwargs = _eval_env_kwargs(spec, env_kwargs)
-  meta, selectors, _ = build(env_name, low, int(spec.get('n_steps', max(n_values))), meta_dir,
-                             None, env_kwargs)
+  meta_n = int(spec.get('n_steps', max(n_values)))
+  meta, selectors, _ = build(env_name, low, meta_n, meta_dir, None, env_kwargs)
   check_sweep_policies(policies)
   keep = {k: v for k, v in keep_policies(selectors, policies).items() if k in _N_FREE}
-  t0 = time.perf_counter()
-  res = hier.make_n_sweep(meta, keep, n_values, episodes)(jax.random.PRNGKey(seed))
-  print(f'N sweep ({len(n_values)} values x {len(keep)} selectors x {episodes} episodes, '
-        f'one compilation): {time.perf_counter() - t0:.1f} s')
+  out = Path(out_dir)
+  fingerprints = {'low': [_fingerprint(s) for s in low], 'meta': _fingerprint(meta_dir),
+                  'single': None}
+  key = _results_key(env_name, fingerprints, env_kwargs, meta_n, episodes, seed, policies,
+                     n_values=[int(n) for n in n_values])
+  caches = {n: out / 'sweep_n' / f'n{n}.npz' for n in n_values}
+  res = {n: _load_results(path, key) for n, path in caches.items()}
+  if all(r is not None for r in res.values()):
+    print(f'N sweep: evaluated before with the same policies and settings ({out / "sweep_n"}/); '
+          'not again')
+  else:
+    t0 = time.perf_counter()
+    res = hier.make_n_sweep(meta, keep, n_values, episodes)(jax.random.PRNGKey(seed))
+    print(f'N sweep ({len(n_values)} values x {len(keep)} selectors x {episodes} episodes, '
+          f'one compilation): {time.perf_counter() - t0:.1f} s')
+    for n, path in caches.items():
+      _save_results(path, key, res[n])
   rows = []
   for n, by_name in res.items():
     paired = hier.paired_against(by_name, LEARNED)  # within one N: the same episodes
     rows += [{'n_steps': n, 'policy': name, **r.summary(),
               **({'paired_learned_minus': paired[name]} if name in paired else {})}
              for name, r in by_name.items()]
-  out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   (out / 'sweep_n.json').write_text(json.dumps(rows, indent=1))
   (out / 'sweep_n.md').write_text(format_sweep_n(rows, env_name, episodes) + '\n')
