@@ -336,7 +336,8 @@ class EvalResult:
     n = len(r)
     # 95% confidence intervals: normal for the mean return, Wilson for success.
     half = _mean_ci95(r)
-    p = s.mean()
+    # In float64: a float32 rate of 1 gave an upper bound of 0.99999994, below the rate.
+    p = float(np.mean(s, dtype=np.float64))
     z = 1.96
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     width = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
@@ -346,8 +347,8 @@ class EvalResult:
     # failed episode can score near a success; these split it (None: no such episode,
     # or an env without progress).
     return {'episodes': n, 'return_mean': float(r.mean()), 'return_ci95': float(half),
-            'success_rate': float(p), 'success_ci95_lo': float(max(centre - width, 0.0)),
-            'success_ci95_hi': float(min(centre + width, 1.0)),
+            'success_rate': p, 'success_ci95_lo': float(np.clip(centre - width, 0.0, p)),
+            'success_ci95_hi': float(np.clip(centre + width, p, 1.0)),
             'length_mean': float((self.length[:first] if first else self.length).mean()),
             'return_mean_success': float(r[ok].mean()) if ok.any() else None,
             'return_mean_failure': float(r[~ok].mean()) if (~ok).any() else None,

@@ -268,6 +268,26 @@ def test_summary_intervals_by_hand():
   assert r.summary(first=1)['return_mean_failure'] is None  # no failure among them
 
 
+def test_success_interval_holds_the_rate_at_0_and_100_percent():
+  """All successes in float32 (as the evaluator returns them): the Wilson interval
+  is [n / (n + z^2), 1] and holds the rate (float32 arithmetic put its top at
+  0.99999994, and the layout plot's error bars went negative); none: [0, ...]."""
+  def result(success):
+    n = len(success)
+    return hier.EvalResult('x', np.zeros(n, np.float32), np.asarray(success, np.float32),
+                           np.ones(n), np.zeros(n), np.zeros((n, 2)), np.zeros(n),
+                           np.zeros(n, np.int32), np.zeros((1, 1, 2)), np.zeros((1, 1)),
+                           np.zeros((1, 1)))
+  for n in (6, 16, 21, 44):
+    s = result(np.ones(n)).summary()
+    assert s['success_rate'] == 1.0 and s['success_ci95_hi'] == 1.0, n
+    assert s['success_ci95_lo'] == pytest.approx(n / (n + 1.96 ** 2), rel=1e-12), n
+  for n in (11, 22, 44):
+    s = result(np.zeros(n)).summary()
+    assert s['success_rate'] == 0.0 and s['success_ci95_lo'] == 0.0, n
+    assert s['success_ci95_hi'] == pytest.approx(1.96 ** 2 / (n + 1.96 ** 2), rel=1e-12), n
+
+
 def test_paired_difference_by_hand():
   def result(name, returns, success):
     n = len(returns)
