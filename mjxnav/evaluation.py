@@ -181,8 +181,7 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   out.mkdir(parents=True, exist_ok=True)
   # Run again into the same out_dir (e.g. after a layout sweep behind it was
   # interrupted), the table's episodes are read back from episodes.npz.
-  fingerprints = {'low': [_fingerprint(s) for s in low], 'meta': _fingerprint(meta_dir),
-                  'single': _fingerprint(single)}
+  fingerprints = _fingerprints(low, meta_dir, single)
   key = _results_key(env_name, fingerprints, env_kwargs, n_steps, episodes, seed, policies,
                     max_meta_steps=max_meta_steps)
   cache = out / 'episodes.npz'
@@ -457,9 +456,7 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   by_layout = []
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
-  # Read once: a run's checkpoints are tens of MB.
-  fingerprints = {'low': [_fingerprint(s) for s in low], 'meta': _fingerprint(meta_dir),
-                  'single': _fingerprint(single)}
+  fingerprints = _fingerprints(low, meta_dir, single)  # once: checkpoints are tens of MB
   for cs in course_seeds:
     kwargs = {**base_kwargs, 'course_seed': cs}
     key = _results_key(env_name, fingerprints, kwargs, n_steps, episodes, seed, policies)
@@ -509,11 +506,17 @@ def _fingerprint(spec: str | None):
   return digest.hexdigest()
 
 
+def _fingerprints(low: Sequence[str], meta_dir: str | None, single: str | None) -> dict:
+  """`_fingerprint` of every policy of an evaluation, for `_results_key`."""
+  return {'low': [_fingerprint(s) for s in low], 'meta': _fingerprint(meta_dir),
+          'single': _fingerprint(single)}
+
+
 def _results_key(env_name, fingerprints, env_kwargs, n_steps, episodes, seed,
                 policies, **settings) -> str:
   """Everything an evaluation's results depend on, as a string to compare
-  (`fingerprints`: {'low': [...], 'meta': ..., 'single': ...} of `_fingerprint`;
-  `settings`: any other evaluator options, e.g. max_meta_steps)."""
+  (`fingerprints`: `_fingerprints`'s; `settings`: any other evaluator options, e.g.
+  max_meta_steps)."""
   return json.dumps({'env': env_name, **fingerprints,
                      'env_kwargs': env_kwargs, 'n_steps': n_steps, 'episodes': episodes,
                      'seed': seed, 'policies': list(policies) if policies else None,
@@ -719,8 +722,7 @@ def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: st
   check_sweep_policies(policies)
   keep = {k: v for k, v in keep_policies(selectors, policies).items() if k in _N_FREE}
   out = Path(out_dir)
-  fingerprints = {'low': [_fingerprint(s) for s in low], 'meta': _fingerprint(meta_dir),
-                  'single': None}
+  fingerprints = _fingerprints(low, meta_dir, None)
   key = _results_key(env_name, fingerprints, env_kwargs, meta_n, episodes, seed, policies,
                      n_values=[int(n) for n in n_values])
   caches = {n: out / 'sweep_n' / f'n{n}.npz' for n in n_values}
