@@ -713,14 +713,13 @@ def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: st
   look-ahead's distance does, and is left out). Every N and every selector run in
   one compiled sweep (`hier.make_n_sweep`). Each N's episodes go to
   sweep_n/n{N}.npz: run again into the same `out_dir` with the same policies and
-  settings (the same N values), they are read back, not evaluated again.
+  settings (the same N values), they are read back, not evaluated again (and no
+  policy is loaded).
   """
   spec = read_meta_spec(meta_dir) if meta_dir else {}
   env_kwargs = _eval_env_kwargs(spec, env_kwargs)
   meta_n = int(spec.get('n_steps', max(n_values)))
-  meta, selectors, _ = build(env_name, low, meta_n, meta_dir, None, env_kwargs)
   check_sweep_policies(policies)
-  keep = {k: v for k, v in keep_policies(selectors, policies).items() if k in _N_FREE}
   out = Path(out_dir)
   fingerprints = _fingerprints(low, meta_dir, None)
   key = _results_key(env_name, fingerprints, env_kwargs, meta_n, episodes, seed, policies,
@@ -730,8 +729,10 @@ def sweep_n(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: st
   if all(r is not None for r in res.values()):
     print(f'N sweep: evaluated before with the same policies and settings ({out / "sweep_n"}/); '
           'not again')
-  else:
+  else:  # only now the policies are loaded: read back, the sweep needs none of them
     t0 = time.perf_counter()
+    meta, selectors, _ = build(env_name, low, meta_n, meta_dir, None, env_kwargs)
+    keep = {k: v for k, v in keep_policies(selectors, policies).items() if k in _N_FREE}
     res = hier.make_n_sweep(meta, keep, n_values, episodes)(jax.random.PRNGKey(seed))
     print(f'N sweep ({len(n_values)} values x {len(keep)} selectors x {episodes} episodes, '
           f'one compilation): {time.perf_counter() - t0:.1f} s')

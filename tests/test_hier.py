@@ -161,13 +161,16 @@ def test_sweep_n_writes_paired_differences_within_each_n(probe_meta, monkeypatch
   assert f'| 4 | {evaluation.LEARNED} | -4.0 ± 0.0 | 0.0% [0.0, 56.2] |  |' in md
   # Run again with the same settings: read back, not evaluated; the same files. With
   # another N value: evaluated again.
-  sweeps = []
-  make = hier.make_n_sweep
+  # Read back, no policy is loaded either (`build` loads them).
+  sweeps, builds = [], []
+  make, build = hier.make_n_sweep, evaluation.build
   monkeypatch.setattr(hier, 'make_n_sweep', lambda *a, **k: sweeps.append(a[2]) or make(*a, **k))
+  monkeypatch.setattr(evaluation, 'build', lambda *a, **k: builds.append(a) or build(*a, **k))
   again = evaluation.sweep_n('probe', ['pi1', 'pi2'], None, str(tmp_path), [1, 4], episodes=3)['rows']
-  assert sweeps == [] and again == rows and (tmp_path / 'sweep_n.md').read_text() == md
+  assert sweeps == [] and builds == [] and again == rows
+  assert (tmp_path / 'sweep_n.md').read_text() == md
   evaluation.sweep_n('probe', ['pi1', 'pi2'], None, str(tmp_path), [1, 5], episodes=3)
-  assert sweeps == [[1, 5]]
+  assert sweeps == [[1, 5]] and len(builds) == 1
 
 
 def test_n_sweep_equals_the_meta_step_evaluator(probe_meta):
