@@ -769,17 +769,18 @@ def format_sweep_n(rows: Sequence[dict], env_name: str = '', episodes: int | Non
 def _plot_sweep_n(rows, env_name, episodes, path):
   from mjxnav import viz
   plt = viz._plt()
-  fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-  for name in _N_FREE:
+  fig, axes = plt.subplots(1, 2, figsize=(10, 4.3))
+  for j, name in enumerate(_N_FREE):  # a selector keeps its colour whichever rows run
     sel = [r for r in rows if r['policy'] == name]
     if not sel:
       continue
     ns = [r['n_steps'] for r in sel]
     axes[0].errorbar(ns, [100 * r['success_rate'] for r in sel], fmt='o-', label=name,
+                     color=f'C{j}', capsize=3,
                      yerr=[[100 * (r['success_rate'] - r['success_ci95_lo']) for r in sel],
                            [100 * (r['success_ci95_hi'] - r['success_rate']) for r in sel]])
     axes[1].errorbar(ns, [r['return_mean'] for r in sel], yerr=[r['return_ci95'] for r in sel],
-                     fmt='o-', label=name)
+                     fmt='o-', label=name, color=f'C{j}', capsize=3)
   axes[0].set_ylabel('success (%)')
   axes[1].set_ylabel('average cumulative reward')
   ns_all = sorted({r['n_steps'] for r in rows})
@@ -788,6 +789,9 @@ def _plot_sweep_n(rows, env_name, episodes, path):
     ax.set_xscale('log')
     ax.set_xticks(ns_all, [str(n) for n in ns_all])
     ax.minorticks_off()
-    ax.legend(fontsize=8)
-  fig.suptitle(f'{env_name}: meta-step length sweep ({episodes} episodes per point)')
+  # One legend below the panels: inside one it hid a point's interval.
+  handles, labels = axes[0].get_legend_handles_labels()
+  fig.legend(handles, labels, loc='lower center', ncol=len(labels), fontsize=8, frameon=False)
+  fig.suptitle(f'{env_name}: meta-step length sweep ({episodes} episodes per point, 95% CI)')
+  fig.tight_layout(rect=(0, 0.07, 1, 1))
   return viz.save_figure(fig, str(path))
