@@ -186,15 +186,8 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
                     max_meta_steps=max_meta_steps)
   cache = out / 'episodes.npz'
   t0 = time.perf_counter()
-  results = _load_results(cache, key)
-  cached = results is not None
-  if cached:
-    print(f'the table was evaluated before with the same policies and settings ({cache}); '
-          'not again')
-  else:
-    evaluate = hier.make_evaluator(meta, selectors, episodes, max_meta_steps=max_meta_steps)
-    results = evaluate(jax.random.PRNGKey(seed))
-    _save_results(cache, key, results)
+  results, cached = _read_back_or_evaluate('the table', cache, key, lambda: hier.make_evaluator(
+      meta, selectors, episodes, max_meta_steps=max_meta_steps)(jax.random.PRNGKey(seed)))
   wall = time.perf_counter() - t0
   table = hier.format_table(results, first=table_episodes)
   header = (f'{env_name}, N = {n_steps}, {episodes} episodes per policy '
@@ -460,16 +453,11 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   for cs in course_seeds:
     kwargs = {**base_kwargs, 'course_seed': cs}
     key = _results_key(env_name, fingerprints, kwargs, n_steps, episodes, seed, policies)
-    cache = out / 'layouts' / f'layout{cs}.npz'
-    res = _load_results(cache, key)
-    if res is not None:
-      print(f'layout {cs}: evaluated before with the same policies and settings '
-            f'({cache}); not again')
     meta, selectors, names = build(env_name, low, n_steps, meta_dir, single, kwargs,
                                    policies=policies)
-    if res is None:
-      res = hier.make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
-      _save_results(cache, key, res)
+    res, _ = _read_back_or_evaluate(
+        f'layout {cs}', out / 'layouts' / f'layout{cs}.npz', key, lambda: hier.make_evaluator(
+            meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed)))
     by_layout.append(res)
     course = getattr(meta.env, 'course', None)
     reached = reached_blocks(res, course) if hasattr(course, 'region_spans') else {}
@@ -534,6 +522,18 @@ def _save_results(path: Path, key: str, results: dict) -> None:
   path.parent.mkdir(parents=True, exist_ok=True)
   tmp = path.with_name(path.stem + '.tmp.npz')
   os.replace(write_episodes(results, tmp, _RESULT_FIELDS, key=np.array(key)), path)
+
+
+def _read_back_or_evaluate(what: str, cache: Path, key: str, evaluate) -> tuple[dict, bool]:
+  """(`_load_results(cache, key)`, True) if `cache` holds these results, else
+  (`evaluate()`, False), saved to `cache` first."""
+  results = _load_results(cache, key)
+  if results is not None:
+    print(f'{what}: evaluated before with the same policies and settings ({cache}); not again')
+    return results, True
+  results = evaluate()
+  _save_results(cache, key, results)
+  return results, False
 
 
 def _load_results(path: Path, key: str) -> dict | None:
