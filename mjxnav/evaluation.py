@@ -663,13 +663,14 @@ def _plot_layouts(rows, env_name, episodes, path, pooled=None):
   at = {(r['policy'], r['course_seed']): r for r in rows}
   colours = {n: f'C{j}' for j, n in enumerate(names)}
   rows_of = 2 if pooled else 1
-  if len(seeds) <= 8:  # success beside reward
-    fig, axes = plt.subplots(rows_of, 2, squeeze=False,
-                             figsize=(max(11, 1.6 * len(seeds) + 4), 7.5 if pooled else 4))
-  else:  # many layouts: one panel a row, or the figure grows too wide to read
+  stacked = len(seeds) > 8  # then one panel a row: side by side it grows too wide to read
+  if stacked:
     fig, grid = plt.subplots(2 * rows_of, 1, squeeze=False,
                              figsize=(max(11, 0.6 * len(seeds) + 3), 3.6 * 2 * rows_of))
     axes = grid.reshape(rows_of, 2)
+  else:  # success beside reward
+    fig, axes = plt.subplots(rows_of, 2, squeeze=False,
+                             figsize=(max(11, 1.6 * len(seeds) + 4), 7.5 if pooled else 4))
   width = 0.8 / len(names)
   for j, n in enumerate(names):
     x = np.arange(len(seeds)) + (j - (len(names) - 1) / 2) * width
@@ -703,7 +704,8 @@ def _plot_layouts(rows, env_name, episodes, path, pooled=None):
   handles, labels = axes[0, 0].get_legend_handles_labels()
   fig.legend(handles, labels, loc='lower center', ncol=len(names), fontsize=8, frameon=False)
   fig.suptitle(f'{env_name}: selectors on other layouts ({episodes} episodes each, 95% CI)')
-  fig.tight_layout(rect=(0, (0.04 if pooled else 0.07) / (1 if len(seeds) <= 8 else 2), 1, 1))
+  legend_room = (0.04 if pooled else 0.07) / (2 if stacked else 1)  # of the figure's height
+  fig.tight_layout(rect=(0, legend_room, 1, 1))
   return viz.save_figure(fig, str(path))
 
 
