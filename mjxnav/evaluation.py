@@ -560,7 +560,13 @@ def _write_layouts(out: Path, rows: list[dict], by_layout: list[dict],
   # layouts episode by episode too.
   pooled = hier.paired_against({name: hier.concat_results([res[name] for res in by_layout])
                                 for name in by_layout[0]}, LEARNED)
-  across = {name: across_layouts(rows, name) for name in pooled} if len(by_layout) > 1 else {}
+  _write_layout_files(out, rows, pooled, course_seeds, env_name, episodes)
+  return pooled
+
+
+def _write_layout_files(out: Path, rows: list[dict], pooled: dict, course_seeds: list[int],
+                        env_name: str, episodes: int) -> None:
+  across = {name: across_layouts(rows, name) for name in pooled} if len(course_seeds) > 1 else {}
   md = format_layout_table(rows, env_name, episodes)
   if pooled:
     md += '\n\n' + format_layout_paired(rows, pooled, across)
@@ -571,7 +577,40 @@ def _write_layouts(out: Path, rows: list[dict], by_layout: list[dict],
          **({'across_layouts': across} if across else {})}, indent=1))
   (out / 'sweep_layouts.md').write_text(md + '\n')
   _plot_layouts(rows, env_name, episodes, out / 'sweep_layouts.png', pooled)
-  return pooled
+
+
+def combine_layouts(out_dir: str, run_dirs: Sequence[str], env_name: str) -> dict[str, Any]:
+  """One layout table over several `sweep_layouts` runs of the same selectors, episode
+  count and episode seed on different layouts (e.g. two processes, each with its own
+  seeds): writes the files `sweep_layouts` writes, except the episode-ends plots,
+  into `out_dir`. A layout in more than one run counts once (the last run's). The
+  pooled paired differences come from each layout's own (`hier.pool_paired`), so runs
+  that did not keep their episodes combine too. Returns {'rows', 'paired_pooled'}."""
+  rows_at: dict = {}
+  for d in run_dirs:
+    path = Path(d) / 'sweep_layouts.json'
+    try:
+      run_rows = json.loads(path.read_text())
+    except FileNotFoundError:
+      raise ConfigError(f'{d} holds no layout sweep (no sweep_layouts.json)') from None
+    except json.JSONDecodeError as e:
+      raise ConfigError(f'{path} is not readable JSON ({e}): run that sweep again') from None
+    rows_at.update({(r['course_seed'], r['policy']): r for r in run_rows})
+  rows = sorted(rows_at.values(), key=lambda r: r['course_seed'])
+  seeds = sorted({r['course_seed'] for r in rows})
+  names = list(dict.fromkeys(r['policy'] for r in rows))
+  episodes = {r['episodes'] for r in rows}
+  missing = [(s, n) for s in seeds for n in names if (s, n) not in rows_at]
+  if len(episodes) != 1 or missing:
+    raise ConfigError('the runs do not hold the same rows with the same episode count on '
+                      f'every layout (episodes {sorted(episodes)}; missing '
+                      f'{missing[:4]}): combine runs of one set of selectors and --episodes')
+  pooled = {n: hier.pool_paired([r['paired_learned_minus'] for r in rows if r['policy'] == n])
+            for n in names if n != LEARNED and LEARNED in names}
+  out = Path(out_dir)
+  out.mkdir(parents=True, exist_ok=True)
+  _write_layout_files(out, rows, pooled, seeds, env_name, episodes.pop())
+  return {'rows': rows, 'paired_pooled': pooled}
 
 
 def check_course_seeds(seeds: Sequence[int], what: str = 'course seeds') -> list[int]:

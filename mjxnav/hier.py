@@ -596,6 +596,31 @@ def paired_difference(a: EvalResult, b: EvalResult) -> dict[str, float]:
           'only_a': int((sa & ~sb).sum()), 'only_b': int((sb & ~sa).sum())}
 
 
+def pool_paired(diffs: Sequence[Mapping[str, float]]) -> dict[str, float]:
+  """`paired_difference` over the episodes of several disjoint sets together, from each
+  set's own summary (e.g. layouts evaluated in separate runs, whose episodes were not
+  kept): a set's mean, 95% half-width and count fix the sum and the sum of squares of
+  its per-episode differences, so the result equals `paired_difference` of the
+  concatenated episodes (to rounding). Each set needs two or more episodes."""
+  if not diffs:
+    raise ConfigError('pool_paired needs at least one set of paired differences')
+  n = np.array([d['episodes'] for d in diffs], np.float64)
+  if n.min() < 2:
+    raise ConfigError(f'pool_paired needs two or more episodes a set, got {n.astype(int).tolist()}')
+  out: dict[str, float] = {'episodes': int(n.sum())}
+  for what in ('return_diff', 'success_diff'):
+    mean = np.array([d[what] for d in diffs], np.float64)
+    sd = np.array([d[f'{what}_ci95'] for d in diffs], np.float64) * np.sqrt(n) / 1.96
+    squares = ((n - 1) * sd ** 2 + n * mean ** 2).sum()
+    pooled_mean = (n * mean).sum() / n.sum()
+    var = max((squares - n.sum() * pooled_mean ** 2) / (n.sum() - 1), 0.0)
+    out[what] = float(pooled_mean)
+    out[f'{what}_ci95'] = float(1.96 * np.sqrt(var / n.sum()))
+  out['only_a'] = int(sum(d['only_a'] for d in diffs))
+  out['only_b'] = int(sum(d['only_b'] for d in diffs))
+  return out
+
+
 def concat_results(results: Sequence[EvalResult]) -> EvalResult:
   """The episodes of several `EvalResult`s of one selector as one (e.g. one row pooled
   over layouts); the first one's name."""

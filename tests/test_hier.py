@@ -291,12 +291,16 @@ def test_success_interval_holds_the_rate_at_0_and_100_percent():
     assert s['success_ci95_hi'] == pytest.approx(1.96 ** 2 / (n + 1.96 ** 2), rel=1e-12), n
 
 
+def _result(name, returns, success):
+  """An `EvalResult` with these returns and successes (other fields filler)."""
+  n = len(returns)
+  return hier.EvalResult(name, np.array(returns, float), np.array(success, float), np.ones(n),
+                         np.zeros(n), np.zeros((n, 2)), np.zeros(n), np.zeros(n, np.int32),
+                         np.zeros((1, 1, 2)), np.zeros((1, 1)), np.zeros((1, 1)))
+
+
 def test_paired_difference_by_hand():
-  def result(name, returns, success):
-    n = len(returns)
-    return hier.EvalResult(name, np.array(returns, float), np.array(success, float), np.ones(n),
-                           np.zeros(n), np.zeros((n, 2)), np.zeros(n), np.zeros(n, np.int32),
-                           np.zeros((1, 1, 2)), np.zeros((1, 1)), np.zeros((1, 1)))
+  result = _result
   # Two rows whose episodes move together: each row's own interval is wide, the
   # differences' is not.
   a = result('a', [100, 200, 300, 400], [1, 1, 0, 1])
@@ -311,6 +315,52 @@ def test_paired_difference_by_hand():
   assert '| b | +10.0 ± 0.0 | +50.0 ± 56.6 | 2 / 0 |' in table
   with pytest.raises(ConfigError, match='same episodes'):
     hier.paired_difference(a, result('c', [1.0], [0]))
+
+
+def test_pooled_paired_differences_equal_those_of_all_the_episodes():
+  """`pool_paired` over the summaries of three disjoint sets of episodes (sizes 2, 9,
+  40, means apart) against `paired_difference` over their concatenation."""
+  rng = np.random.default_rng(0)
+  sets, pieces = [], []
+  for n, shift in ((2, 50.0), (9, -20.0), (40, 5.0)):
+    a = _result('a', rng.normal(100 + shift, 30, n), rng.random(n) < 0.6)
+    b = _result('b', rng.normal(90, 30, n), rng.random(n) < 0.4)
+    sets.append(hier.paired_difference(a, b))
+    pieces.append((a, b))
+  whole = hier.paired_difference(hier.concat_results([a for a, _ in pieces]),
+                                 hier.concat_results([b for _, b in pieces]))
+  pooled = hier.pool_paired(sets)
+  assert pooled.keys() == whole.keys()
+  for k, v in whole.items():
+    assert pooled[k] == pytest.approx(v, rel=1e-12, abs=1e-12), k
+  with pytest.raises(ConfigError, match='two or more episodes'):
+    hier.pool_paired([hier.paired_difference(_result('a', [1.0], [1]), _result('b', [0.0], [0]))])
+
+
+def test_combining_layout_runs_gives_the_one_run_table(monkeypatch, tmp_path):
+  """Layouts 1 and 3 swept in two runs, then `combine_layouts`, give the table, paired
+  differences (pooled and across layouts) of one run over both; runs that disagree,
+  or a directory without a sweep, are refused."""
+  from mjxnav import evaluation
+  monkeypatch.setattr(evaluation, 'build', _layout_probe_build([]))
+  kw = dict(episodes=3, env_kwargs={'obs': 'x'}, n_steps=1)
+  for name, seeds in (('one', [1, 3]), ('a', [1]), ('b', [3])):
+    evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / name), seeds, **kw)
+  got = evaluation.combine_layouts(str(tmp_path / 'ab'), [str(tmp_path / 'a'), str(tmp_path / 'b')],
+                                   'probe')
+  one = json.loads((tmp_path / 'one' / 'sweep_layouts_paired.json').read_text())
+  both = json.loads((tmp_path / 'ab' / 'sweep_layouts_paired.json').read_text())
+  assert both['course_seeds'] == [1, 3] and both['across_layouts'] == one['across_layouts']
+  for name, d in one['pooled'].items():   # e.g. pi1 alone: +16.0 +- 0.88 (see above)
+    assert both['pooled'][name] == pytest.approx(d, abs=1e-12), name
+  assert got['paired_pooled'] == both['pooled']
+  for name in ('sweep_layouts.json', 'sweep_layouts.md'):
+    assert (tmp_path / 'ab' / name).read_text() == (tmp_path / 'one' / name).read_text(), name
+  evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'c'), [5], **{**kw, 'episodes': 4})
+  with pytest.raises(ConfigError, match='same episode count'):
+    evaluation.combine_layouts(str(tmp_path / 'x'), [str(tmp_path / 'a'), str(tmp_path / 'c')], 'probe')
+  with pytest.raises(ConfigError, match='no sweep_layouts.json'):
+    evaluation.combine_layouts(str(tmp_path / 'x'), [str(tmp_path / 'a'), str(tmp_path / 'none')], 'probe')
 
 
 def test_meta_dqn_learns_to_pick_the_right_policy_per_region(probe_meta):

@@ -9,7 +9,7 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --tar
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 # A wheel missing from .whl/ would otherwise fail every stage one by one, minutes in.
 python3 -c "import mujoco, mujoco.mjx, brax, flashbax" || {
-  echo "missing wheels: run bash ../shared/gpu/fetch-wheels.sh && bash ../shared/gpu/fetch-wheels.sh flashbax here"; exit 1; }
+  echo "missing wheels: run bash ../shared/gpu/fetch-wheels.sh && bash ../shared/gpu/fetch-wheels.sh flashbax here (then drop the wheels docs/DEVELOPING.md names)"; exit 1; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee $OUT/gpu.txt
 python3 -c "import jax; print(jax.__version__, jax.devices())" | tee -a $OUT/gpu.txt
 stage=${1:-all}
