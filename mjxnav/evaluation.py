@@ -117,10 +117,8 @@ def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
   meta = hier.build_meta_env(env_name, specs, n_steps, env_kwargs,
                              names=[f'pi{i + 1}' for i in range(len(low))] +
                              (['compound'] if single else []))
-  # The env's named policies (as `hier.load_low_level` resolves them) keep their names.
-  named = meta.env.named_policies() if hasattr(meta.env, 'named_policies') else {}
-  names = [s if s in named else f'pi{i + 1}' for i, s in enumerate(low)]
-  all_names = names + (['compound'] if single else [])
+  all_names = policy_names(meta.env, low, single)
+  names = all_names[:len(low)]
   if trace_obs or trace_info:
     meta = hier.MetaEnv(meta.env, meta.policies, n_steps, meta.share_state,
                         trace_obs=trace_obs, trace_info=trace_info)
@@ -153,6 +151,21 @@ def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
   for i, n in enumerate(names):
     selectors[f'{n} alone'] = hier.constant_selector(i)
   return meta, keep_policies(selectors, policies), all_names
+
+
+def policy_names(env, low: Sequence[str], single: str | None = None) -> list[str]:
+  """The names `build` gives the low-level policies (for maps and legends): the env's
+  named policies (as `hier.load_low_level` resolves them) keep theirs, the others
+  are pi1, pi2..., and the single compound policy is 'compound'."""
+  named = env.named_policies() if hasattr(env, 'named_policies') else {}
+  return ([s if s in named else f'pi{i + 1}' for i, s in enumerate(low)] +
+          (['compound'] if single else []))
+
+
+def _course_env(env_name: str, env_kwargs: dict):
+  """The env alone, for a course's maps where no policy need run."""
+  from mjxnav import envs
+  return envs.make(env_name, **env_kwargs)
 
 
 def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: str,
@@ -437,8 +450,8 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   after each layout, so an interrupted sweep keeps the layouts it finished, and each
   layout's episodes go to layouts/layout{seed}.npz: run again into the same `out_dir`
   (interrupted, or with more layouts), a layout evaluated before with the same
-  policies (checkpoints unchanged) and settings is read back, not evaluated again.
-  Returns {'rows': [...],
+  policies (checkpoints unchanged) and settings is read back, not evaluated again
+  (and loads no policy). Returns {'rows': [...],
   'paired_pooled': {name: ...}}.
   """
   course_seeds = check_course_seeds(course_seeds)
@@ -453,13 +466,20 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   for cs in course_seeds:
     kwargs = {**base_kwargs, 'course_seed': cs}
     key = _results_key(env_name, fingerprints, kwargs, n_steps, episodes, seed, policies)
-    meta, selectors, names = build(env_name, low, n_steps, meta_dir, single, kwargs,
-                                   policies=policies)
-    res, _ = _read_back_or_evaluate(
-        f'layout {cs}', out / 'layouts' / f'layout{cs}.npz', key, lambda: hier.make_evaluator(
-            meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed)))
+    built = {}
+
+    def evaluate():
+      meta, selectors, _ = build(env_name, low, n_steps, meta_dir, single, kwargs,
+                                 policies=policies)
+      built['env'] = meta.env
+      return hier.make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
+    res, _ = _read_back_or_evaluate(f'layout {cs}', out / 'layouts' / f'layout{cs}.npz', key,
+                                    evaluate)
     by_layout.append(res)
-    course = getattr(meta.env, 'course', None)
+    # Read back, the layout's maps need its course but no policy (seconds each to load).
+    env = built['env'] if built else _course_env(env_name, kwargs)
+    names = policy_names(env, low, single)
+    course = getattr(env, 'course', None)
     reached = reached_blocks(res, course) if hasattr(course, 'region_spans') else {}
     paired = hier.paired_against(res, LEARNED)
     for name, r in res.items():

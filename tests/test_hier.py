@@ -483,9 +483,12 @@ def test_a_layout_sweep_run_again_evaluates_only_what_it_lacks(monkeypatch, tmp_
   with pytest.raises(KeyboardInterrupt):
     evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'a'), [1, 3], **kw)
   assert evaluated == [(5, 3)] and (tmp_path / 'a' / 'layouts' / 'layout1.npz').exists()
-  monkeypatch.setattr(evaluation, 'build', _layout_probe_build([]))
+  built = []
+  monkeypatch.setattr(evaluation, 'build', _layout_probe_build(built))
+  monkeypatch.setattr(evaluation, '_course_env', lambda name, kw: RegionProbe(boundary=4 + kw['course_seed']))
   again = evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'a'), [1, 3], **kw)
   assert evaluated == [(5, 3), (7, 3)]             # layout 3 only (boundary 4 + seed)
+  assert built == [3]                              # layout 1 read back loads no policy
   assert 'layout 1: evaluated before' in capsys.readouterr().out
   once = evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'b'), [1, 3], **kw)
   assert again['rows'] == once['rows'] and again['paired_pooled'] == once['paired_pooled']
