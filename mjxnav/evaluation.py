@@ -625,8 +625,8 @@ def combine_layouts(out_dir: str, run_dirs: Sequence[str], env_name: str) -> dic
     raise ConfigError('the runs do not hold the same rows with the same episode count on '
                       f'every layout (episodes {sorted(episodes)}; missing '
                       f'{missing[:4]}): combine runs of one set of selectors and --episodes')
-  pooled = {n: hier.pool_paired([r['paired_learned_minus'] for r in rows if r['policy'] == n])
-            for n in names if n != LEARNED and LEARNED in names}
+  pooled = ({n: hier.pool_paired([r['paired_learned_minus'] for r in rows if r['policy'] == n])
+             for n in names if n != LEARNED} if LEARNED in names else {})
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   _write_layout_files(out, rows, pooled, seeds, env_name, episodes.pop())

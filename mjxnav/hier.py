@@ -307,10 +307,13 @@ def greedy_selector(q_apply: Callable[[Any, Any], jax.Array], params) -> Selecto
 
 
 # ---------------------------------------------------------------------- evaluation
+_Z95 = 1.96  # the normal quantile of every 95% interval here (`pool_paired` inverts it)
+
+
 def _mean_ci95(x: np.ndarray) -> float:
   """Half-width of the normal 95% interval of the mean of `x` (NaN for one sample)."""
   n = len(x)
-  return float(1.96 * x.std(ddof=1) / np.sqrt(n)) if n > 1 else float('nan')
+  return float(_Z95 * x.std(ddof=1) / np.sqrt(n)) if n > 1 else float('nan')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -338,7 +341,7 @@ class EvalResult:
     half = _mean_ci95(r)
     # In float64: a float32 rate of 1 gave an upper bound of 0.99999994, below the rate.
     p = float(np.mean(s, dtype=np.float64))
-    z = 1.96
+    z = _Z95
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     width = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     ok = s > 0
@@ -610,12 +613,12 @@ def pool_paired(diffs: Sequence[Mapping[str, float]]) -> dict[str, float]:
   out: dict[str, float] = {'episodes': int(n.sum())}
   for what in ('return_diff', 'success_diff'):
     mean = np.array([d[what] for d in diffs], np.float64)
-    sd = np.array([d[f'{what}_ci95'] for d in diffs], np.float64) * np.sqrt(n) / 1.96
+    sd = np.array([d[f'{what}_ci95'] for d in diffs], np.float64) * np.sqrt(n) / _Z95
     squares = ((n - 1) * sd ** 2 + n * mean ** 2).sum()
     pooled_mean = (n * mean).sum() / n.sum()
     var = max((squares - n.sum() * pooled_mean ** 2) / (n.sum() - 1), 0.0)
     out[what] = float(pooled_mean)
-    out[f'{what}_ci95'] = float(1.96 * np.sqrt(var / n.sum()))
+    out[f'{what}_ci95'] = float(_Z95 * np.sqrt(var / n.sum()))
   out['only_a'] = int(sum(d['only_a'] for d in diffs))
   out['only_b'] = int(sum(d['only_b'] for d in diffs))
   return out

@@ -300,11 +300,10 @@ def _result(name, returns, success):
 
 
 def test_paired_difference_by_hand():
-  result = _result
   # Two rows whose episodes move together: each row's own interval is wide, the
   # differences' is not.
-  a = result('a', [100, 200, 300, 400], [1, 1, 0, 1])
-  b = result('b', [90, 190, 290, 390], [1, 0, 0, 0])
+  a = _result('a', [100, 200, 300, 400], [1, 1, 0, 1])
+  b = _result('b', [90, 190, 290, 390], [1, 0, 0, 0])
   d = hier.paired_difference(a, b)
   assert d['return_diff'] == 10.0 and d['return_diff_ci95'] == 0.0
   assert d['success_diff'] == 0.5  # per episode: 0, 1, 0, 1
@@ -314,7 +313,7 @@ def test_paired_difference_by_hand():
   table = hier.format_paired({'a': a, 'b': b}, 'a')
   assert '| b | +10.0 ± 0.0 | +50.0 ± 56.6 | 2 / 0 |' in table
   with pytest.raises(ConfigError, match='same episodes'):
-    hier.paired_difference(a, result('c', [1.0], [0]))
+    hier.paired_difference(a, _result('c', [1.0], [0]))
 
 
 def test_pooled_paired_differences_equal_those_of_all_the_episodes():
