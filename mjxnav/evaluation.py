@@ -441,7 +441,9 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   trained on one layout may have learned that layout by heart?
 
   A layout is the model itself (walls are static geoms), so each one compiles its
-  own sweep. Writes sweep_layouts.{json,md,png} and, on Turtlebot courses, each
+  own sweep. Writes sweep_layouts.{json,md,png}, sweep_layouts_settings.json (what
+  every layout shares: policies' fingerprints, env options, N, episodes, episode
+  seed; `combine_layouts` checks it) and, on Turtlebot courses, each
   layout's episode_ends_layout{seed}.png (rows hold `reached`). Where the learned
   meta-policy is a row, each other row holds `paired_learned_minus` (its layout's
   `hier.paired_difference`), and sweep_layouts_paired.json the same over every
@@ -463,6 +465,9 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   fingerprints = _fingerprints(low, meta_dir, single)  # once: checkpoints are tens of MB
+  # What every layout's episodes share, for `combine_layouts` to check runs against.
+  (out / _SWEEP_SETTINGS).write_text(json.dumps(_sweep_settings(
+      env_name, fingerprints, base_kwargs, n_steps, episodes, seed, policies), indent=1))
   for cs in course_seeds:
     kwargs = {**base_kwargs, 'course_seed': cs}
     key = _results_key(env_name, fingerprints, kwargs, n_steps, episodes, seed, policies)
@@ -599,13 +604,52 @@ def _write_layout_files(out: Path, rows: list[dict], pooled: dict, course_seeds:
   _plot_layouts(rows, env_name, episodes, out / 'sweep_layouts.png', pooled)
 
 
+_SWEEP_SETTINGS = 'sweep_layouts_settings.json'
+
+
+def _sweep_settings(env_name, fingerprints, env_kwargs, n_steps, episodes, seed, policies) -> dict:
+  """A layout sweep's `_results_key` without the layout (`env_kwargs` lack the course
+  seed) or the device count (which leaves the episodes as they are), as a dict."""
+  key = json.loads(_results_key(env_name, fingerprints, env_kwargs, n_steps, episodes, seed, policies))
+  key.pop('devices')
+  return key
+
+
+def _check_same_settings(run_dirs: Sequence[str]) -> dict | None:
+  """The settings every run in `run_dirs` recorded (None if one recorded none: a sweep
+  older than the record, which is noted, not refused); ConfigError where two differ."""
+  settings = {}
+  for d in run_dirs:
+    path = Path(d) / _SWEEP_SETTINGS
+    try:
+      settings[d] = json.loads(path.read_text())
+    except FileNotFoundError:
+      print(f'note: {d} records no {_SWEEP_SETTINGS} (an older sweep): not checked against '
+            'the other runs; make sure it ran the same policies, episodes, seed and N')
+    except json.JSONDecodeError as e:
+      raise ConfigError(f'{path} is not readable JSON ({e}): run that sweep again') from None
+  if not settings:
+    return None
+  (first, ref), *others = settings.items()
+  for d, got in others:
+    differ = sorted(k for k in ref.keys() | got.keys() if ref.get(k) != got.get(k))
+    if differ:
+      raise ConfigError(f'{d} and {first} swept with different {", ".join(differ)} '
+                        f'({", ".join(f"{k}: {got.get(k)} against {ref.get(k)}" for k in differ)}): '
+                        'their episodes are not the same samples, so they do not combine')
+  return ref if len(settings) == len(run_dirs) else None
+
+
 def combine_layouts(out_dir: str, run_dirs: Sequence[str], env_name: str) -> dict[str, Any]:
   """One layout table over several `sweep_layouts` runs of the same selectors, episode
   count and episode seed on different layouts (e.g. two processes, each with its own
   seeds): writes the files `sweep_layouts` writes, except the episode-ends plots,
   into `out_dir`. A layout in more than one run counts once (the last run's). The
   pooled paired differences come from each layout's own (`hier.pool_paired`), so runs
-  that did not keep their episodes combine too. Returns {'rows', 'paired_pooled'}."""
+  that did not keep their episodes combine too. Runs whose recorded settings differ
+  (policies, env options, N, episodes, episode seed) are refused. Returns {'rows',
+  'paired_pooled'}."""
+  settings = _check_same_settings(run_dirs)
   rows_at: dict = {}
   for d in run_dirs:
     path = Path(d) / 'sweep_layouts.json'
@@ -630,6 +674,8 @@ def combine_layouts(out_dir: str, run_dirs: Sequence[str], env_name: str) -> dic
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   _write_layout_files(out, rows, pooled, seeds, env_name, episodes.pop())
+  if settings is not None:
+    (out / _SWEEP_SETTINGS).write_text(json.dumps(settings, indent=1))
   return {'rows': rows, 'paired_pooled': pooled}
 
 

@@ -336,10 +336,10 @@ def test_pooled_paired_differences_equal_those_of_all_the_episodes():
     hier.pool_paired([hier.paired_difference(_result('a', [1.0], [1]), _result('b', [0.0], [0]))])
 
 
-def test_combining_layout_runs_gives_the_one_run_table(monkeypatch, tmp_path):
+def test_combining_layout_runs_gives_the_one_run_table(monkeypatch, tmp_path, capsys):
   """Layouts 1 and 3 swept in two runs, then `combine_layouts`, give the table, paired
-  differences (pooled and across layouts) of one run over both; runs that disagree,
-  or a directory without a sweep, are refused."""
+  differences (pooled and across layouts) of one run over both; runs that disagree
+  (episode count, episode seed, N), or a directory without a sweep, are refused."""
   from mjxnav import evaluation
   monkeypatch.setattr(evaluation, 'build', _layout_probe_build([]))
   kw = dict(episodes=3, env_kwargs={'obs': 'x'}, n_steps=1)
@@ -356,10 +356,28 @@ def test_combining_layout_runs_gives_the_one_run_table(monkeypatch, tmp_path):
   for name in ('sweep_layouts.json', 'sweep_layouts.md'):
     assert (tmp_path / 'ab' / name).read_text() == (tmp_path / 'one' / name).read_text(), name
   evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'c'), [5], **{**kw, 'episodes': 4})
+  with pytest.raises(ConfigError, match='different episodes'):
+    evaluation.combine_layouts(str(tmp_path / 'x'), [str(tmp_path / 'a'), str(tmp_path / 'c')], 'probe')
+  (tmp_path / 'c' / 'sweep_layouts_settings.json').unlink()   # as an older sweep: the rows tell
   with pytest.raises(ConfigError, match='same episode count'):
     evaluation.combine_layouts(str(tmp_path / 'x'), [str(tmp_path / 'a'), str(tmp_path / 'c')], 'probe')
   with pytest.raises(ConfigError, match='no sweep_layouts.json'):
     evaluation.combine_layouts(str(tmp_path / 'x'), [str(tmp_path / 'a'), str(tmp_path / 'none')], 'probe')
+  # Other episodes (seed) or another N: the layouts' rows are not the same samples.
+  evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'd'), [5], **kw, seed=1)
+  with pytest.raises(ConfigError, match='different seed'):
+    evaluation.combine_layouts(str(tmp_path / 'x'), [str(tmp_path / 'a'), str(tmp_path / 'd')], 'probe')
+  evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'e'), [5], **{**kw, 'n_steps': 2})
+  with pytest.raises(ConfigError, match='different n_steps'):
+    evaluation.combine_layouts(str(tmp_path / 'x'), [str(tmp_path / 'e'), str(tmp_path / 'b')], 'probe')
+  assert json.loads((tmp_path / 'ab' / 'sweep_layouts_settings.json').read_text()) == json.loads(
+      (tmp_path / 'one' / 'sweep_layouts_settings.json').read_text())
+  # A sweep from before the settings were recorded still combines (with a note).
+  (tmp_path / 'b' / 'sweep_layouts_settings.json').unlink()
+  evaluation.combine_layouts(str(tmp_path / 'ab2'), [str(tmp_path / 'a'), str(tmp_path / 'b')], 'probe')
+  assert 'records no sweep_layouts_settings.json' in capsys.readouterr().out
+  assert (tmp_path / 'ab2' / 'sweep_layouts.md').read_text() == (tmp_path / 'one' / 'sweep_layouts.md').read_text()
+  assert not (tmp_path / 'ab2' / 'sweep_layouts_settings.json').exists()
 
 
 def test_meta_dqn_learns_to_pick_the_right_policy_per_region(probe_meta):
