@@ -4,15 +4,14 @@ the table on the training layout (which `mjxnav eval-table --course-seeds` runs 
 One `evaluation.sweep_layouts` call: each layout's episodes are kept in
 OUT/layouts/layout{seed}.npz, so an interrupted run, run again, goes on where it
 stopped. Two processes on two cores can split the seeds (give each its own --out);
---combine then tabulates their runs together (`evaluation.combine_layouts`).
+`mjxnav combine-layouts` then tabulates their runs together.
 
     python experiments/heldout_layouts.py --out runs/heldout17_20 --seeds 17 18 19 20
-    python experiments/heldout_layouts.py --out runs/heldout17_24 --combine runs/heldout17_20 runs/heldout24_21
+    mjxnav combine-layouts runs/heldout17_20 runs/heldout24_21 --out runs/heldout17_24
 """
 
 import argparse
 import time
-from pathlib import Path
 
 from mjxnav import evaluation
 
@@ -22,19 +21,12 @@ SHIPPED = 'mjxnav/assets/turtlebot/'
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument('--out', required=True)
-  what = p.add_mutually_exclusive_group(required=True)
-  what.add_argument('--seeds', type=int, nargs='+', help='course seeds, in order')
-  what.add_argument('--combine', nargs='+', metavar='RUN_DIR',
-                    help='tabulate these runs\' layouts together into --out instead')
+  p.add_argument('--seeds', type=int, nargs='+', required=True, help='course seeds, in order')
   p.add_argument('--episodes', type=int, default=128)
   p.add_argument('--seed', type=int, default=2, help='episode seed (the same in every layout)')
   p.add_argument('--n-steps', type=int, default=1)
   p.add_argument('--policies', nargs='+', default=['learned', 'sight', 'single'])
   args = p.parse_args(argv)
-  if args.combine:
-    evaluation.combine_layouts(args.out, args.combine, 'turtlebot-compound')
-    print((Path(args.out) / 'sweep_layouts.md').read_text())
-    return
   t0 = time.time()
   evaluation.sweep_layouts('turtlebot-compound', [SHIPPED + 'pi1', SHIPPED + 'pi2'],
                            SHIPPED + 'meta_n2', args.out, args.seeds, single=SHIPPED + 'single',

@@ -291,6 +291,17 @@ def cmd_eval_table(args):
   print(f'wrote {args.out}/: {", ".join(written)}')
 
 
+def cmd_combine_layouts(args):
+  from mjxnav import evaluation
+  if args.env:
+    from mjxnav import envs
+    envs.spec(args.env)
+  got = evaluation.combine_layouts(args.out, args.runs, args.env)
+  seeds = sorted({r['course_seed'] for r in got['rows']})
+  print(f'{len(seeds)} layouts ({", ".join(map(str, seeds))}) from {len(args.runs)} runs; '
+        f'wrote {args.out}/: sweep_layouts.md, .json, .png')
+
+
 def cmd_bench(args):
   from mjxnav import bench, envs
   for name in args.env:
@@ -461,7 +472,8 @@ def build_parser() -> argparse.ArgumentParser:
                       'other row per layout, over all their episodes, and with the layouts '
                       'as the samples (sweep_layouts_paired.json); run again into the same '
                       '--out (interrupted, or with more layouts), a layout evaluated before '
-                      'with the same policies and settings is read back from layouts/')
+                      'with the same policies and settings is read back from layouts/; runs '
+                      'over different layouts combine with `mjxnav combine-layouts`')
   s.add_argument('--policies', nargs='+', metavar='NAME',
                  help='only these rows (fewer is faster; each plays the episodes it plays in '
                       'the full table): learned, region, ahead, sight, single, and each '
@@ -469,6 +481,21 @@ def build_parser() -> argparse.ArgumentParser:
   s.add_argument('--no-video', action='store_true')
   s.add_argument('--out', required=True, help='output directory')
   s.set_defaults(fn=cmd_eval_table)
+
+  s = sub.add_parser('combine-layouts', help='one layout table from several eval-table --course-seeds runs',
+                     description='Tabulates the layouts of several `eval-table --course-seeds` '
+                                 'runs together (e.g. one process or machine per set of '
+                                 'layouts): the files a single run over all their layouts '
+                                 'writes (sweep_layouts.md, .json, .png and '
+                                 'sweep_layouts_paired.json), except the episode-ends plots. '
+                                 'The runs must have swept the same selectors, policies, env '
+                                 'options, N, --episodes and --seed (each run records them in '
+                                 'sweep_layouts_settings.json); a layout in two runs counts '
+                                 'once, from the later run.')
+  s.add_argument('runs', nargs='+', metavar='RUN_DIR', help='the --out directories of the runs')
+  s.add_argument('--env', help='environment name for the table\'s title (default: the runs\' own)')
+  s.add_argument('--out', required=True, help='output directory')
+  s.set_defaults(fn=cmd_combine_layouts)
 
   s = sub.add_parser('plot', help='learning curves of training runs to a PNG',
                      description='Plots metrics.jsonl of one or more `train` / '

@@ -640,16 +640,19 @@ def _check_same_settings(run_dirs: Sequence[str]) -> dict | None:
   return ref if len(settings) == len(run_dirs) else None
 
 
-def combine_layouts(out_dir: str, run_dirs: Sequence[str], env_name: str) -> dict[str, Any]:
+def combine_layouts(out_dir: str, run_dirs: Sequence[str],
+                    env_name: str | None = None) -> dict[str, Any]:
   """One layout table over several `sweep_layouts` runs of the same selectors, episode
   count and episode seed on different layouts (e.g. two processes, each with its own
   seeds): writes the files `sweep_layouts` writes, except the episode-ends plots,
-  into `out_dir`. A layout in more than one run counts once (the last run's). The
+  into `out_dir` (`env_name` titles the table; default: the runs' recorded env). A
+  layout in more than one run counts once (the last run's). The
   pooled paired differences come from each layout's own (`hier.pool_paired`), so runs
   that did not keep their episodes combine too. Runs whose recorded settings differ
   (policies, env options, N, episodes, episode seed) are refused. Returns {'rows',
   'paired_pooled'}."""
-  settings = _check_same_settings(run_dirs)
+  if not run_dirs:
+    raise ConfigError('give at least one layout sweep to combine')
   rows_at: dict = {}
   for d in run_dirs:
     path = Path(d) / 'sweep_layouts.json'
@@ -660,6 +663,8 @@ def combine_layouts(out_dir: str, run_dirs: Sequence[str], env_name: str) -> dic
     except json.JSONDecodeError as e:
       raise ConfigError(f'{path} is not readable JSON ({e}): run that sweep again') from None
     rows_at.update({(r['course_seed'], r['policy']): r for r in run_rows})
+  settings = _check_same_settings(run_dirs)
+  env_name = env_name or (settings or {}).get('env', '')
   rows = sorted(rows_at.values(), key=lambda r: r['course_seed'])
   seeds = sorted({r['course_seed'] for r in rows})
   names = list(dict.fromkeys(r['policy'] for r in rows))

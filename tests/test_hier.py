@@ -378,6 +378,17 @@ def test_combining_layout_runs_gives_the_one_run_table(monkeypatch, tmp_path, ca
   assert 'records no sweep_layouts_settings.json' in capsys.readouterr().out
   assert (tmp_path / 'ab2' / 'sweep_layouts.md').read_text() == (tmp_path / 'one' / 'sweep_layouts.md').read_text()
   assert not (tmp_path / 'ab2' / 'sweep_layouts_settings.json').exists()
+  # The command line: the env's name for the title comes from the runs' record.
+  from mjxnav import cli
+  assert cli.main(['combine-layouts', str(tmp_path / 'a'), str(tmp_path / 'b'), str(tmp_path / 'e'),
+                   '--out', str(tmp_path / 'cli')]) == 2
+  assert 'different n_steps' in capsys.readouterr().err
+  (tmp_path / 'b' / 'sweep_layouts_settings.json').write_text(
+      (tmp_path / 'a' / 'sweep_layouts_settings.json').read_text())
+  assert cli.main(['combine-layouts', str(tmp_path / 'a'), str(tmp_path / 'b'), '--out',
+                   str(tmp_path / 'cli')]) == 0
+  assert '2 layouts (1, 3) from 2 runs' in capsys.readouterr().out
+  assert (tmp_path / 'cli' / 'sweep_layouts.md').read_text() == (tmp_path / 'one' / 'sweep_layouts.md').read_text()
 
 
 def test_meta_dqn_learns_to_pick_the_right_policy_per_region(probe_meta):
