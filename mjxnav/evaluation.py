@@ -681,6 +681,8 @@ def combine_layouts(out_dir: str, run_dirs: Sequence[str],
   _write_layout_files(out, rows, pooled, seeds, env_name, episodes.pop())
   if settings is not None:
     (out / _SWEEP_SETTINGS).write_text(json.dumps(settings, indent=1))
+  else:  # unchecked: no record, not even an earlier combination's
+    (out / _SWEEP_SETTINGS).unlink(missing_ok=True)
   return {'rows': rows, 'paired_pooled': pooled}
 
 

@@ -373,11 +373,12 @@ def test_combining_layout_runs_gives_the_one_run_table(monkeypatch, tmp_path, ca
   assert json.loads((tmp_path / 'ab' / 'sweep_layouts_settings.json').read_text()) == json.loads(
       (tmp_path / 'one' / 'sweep_layouts_settings.json').read_text())
   # A sweep from before the settings were recorded still combines (with a note).
+  # (into 'ab', whose record from the checked combination above must go)
   (tmp_path / 'b' / 'sweep_layouts_settings.json').unlink()
-  evaluation.combine_layouts(str(tmp_path / 'ab2'), [str(tmp_path / 'a'), str(tmp_path / 'b')], 'probe')
+  evaluation.combine_layouts(str(tmp_path / 'ab'), [str(tmp_path / 'a'), str(tmp_path / 'b')], 'probe')
   assert 'records no sweep_layouts_settings.json' in capsys.readouterr().out
-  assert (tmp_path / 'ab2' / 'sweep_layouts.md').read_text() == (tmp_path / 'one' / 'sweep_layouts.md').read_text()
-  assert not (tmp_path / 'ab2' / 'sweep_layouts_settings.json').exists()
+  assert (tmp_path / 'ab' / 'sweep_layouts.md').read_text() == (tmp_path / 'one' / 'sweep_layouts.md').read_text()
+  assert not (tmp_path / 'ab' / 'sweep_layouts_settings.json').exists()
   # The command line: the env's name for the title comes from the runs' record.
   from mjxnav import cli
   assert cli.main(['combine-layouts', str(tmp_path / 'a'), str(tmp_path / 'b'), str(tmp_path / 'e'),
