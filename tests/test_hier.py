@@ -336,15 +336,23 @@ def test_pooled_paired_differences_equal_those_of_all_the_episodes():
     hier.pool_paired([hier.paired_difference(_result('a', [1.0], [1]), _result('b', [0.0], [0]))])
 
 
-def test_combining_layout_runs_gives_the_one_run_table(monkeypatch, tmp_path, capsys):
-  """Layouts 1 and 3 swept in two runs, then `combine_layouts`, give the table, paired
-  differences (pooled and across layouts) of one run over both; runs that disagree
-  (episode count, episode seed, N), or a directory without a sweep, are refused."""
+def _layout_sweeps(monkeypatch, tmp_path, runs, **kw):
+  """Probe layout sweeps into tmp_path/NAME for each (NAME, course seeds, options)."""
   from mjxnav import evaluation
   monkeypatch.setattr(evaluation, 'build', _layout_probe_build([]))
-  kw = dict(episodes=3, env_kwargs={'obs': 'x'}, n_steps=1)
-  for name, seeds in (('one', [1, 3]), ('a', [1]), ('b', [3])):
-    evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / name), seeds, **kw)
+  base = dict(episodes=3, env_kwargs={'obs': 'x'}, n_steps=1)
+  for name, seeds, options in runs:
+    evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / name), seeds,
+                             **{**base, **options})
+  return evaluation
+
+
+def test_combining_layout_runs_gives_the_one_run_table(monkeypatch, tmp_path):
+  """Layouts 1 and 3 swept in two runs, then `combine_layouts`, give the table, paired
+  differences (pooled and across layouts) and settings record of one run over both;
+  runs of another episode count, or a directory without a sweep, are refused."""
+  evaluation = _layout_sweeps(monkeypatch, tmp_path, [('one', [1, 3], {}), ('a', [1], {}), ('b', [3], {}),
+                                                      ('c', [5], {'episodes': 4})])
   got = evaluation.combine_layouts(str(tmp_path / 'ab'), [str(tmp_path / 'a'), str(tmp_path / 'b')],
                                    'probe')
   one = json.loads((tmp_path / 'one' / 'sweep_layouts_paired.json').read_text())
@@ -353,9 +361,8 @@ def test_combining_layout_runs_gives_the_one_run_table(monkeypatch, tmp_path, ca
   for name, d in one['pooled'].items():   # e.g. pi1 alone: +16.0 +- 0.88 (see above)
     assert both['pooled'][name] == pytest.approx(d, abs=1e-12), name
   assert got['paired_pooled'] == both['pooled']
-  for name in ('sweep_layouts.json', 'sweep_layouts.md'):
+  for name in ('sweep_layouts.json', 'sweep_layouts.md', 'sweep_layouts_settings.json'):
     assert (tmp_path / 'ab' / name).read_text() == (tmp_path / 'one' / name).read_text(), name
-  evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'c'), [5], **{**kw, 'episodes': 4})
   with pytest.raises(ConfigError, match='different episodes'):
     evaluation.combine_layouts(str(tmp_path / 'x'), [str(tmp_path / 'a'), str(tmp_path / 'c')], 'probe')
   (tmp_path / 'c' / 'sweep_layouts_settings.json').unlink()   # as an older sweep: the rows tell
@@ -363,33 +370,34 @@ def test_combining_layout_runs_gives_the_one_run_table(monkeypatch, tmp_path, ca
     evaluation.combine_layouts(str(tmp_path / 'x'), [str(tmp_path / 'a'), str(tmp_path / 'c')], 'probe')
   with pytest.raises(ConfigError, match='no sweep_layouts.json'):
     evaluation.combine_layouts(str(tmp_path / 'x'), [str(tmp_path / 'a'), str(tmp_path / 'none')], 'probe')
-  # Other episodes (seed) or another N: the layouts' rows are not the same samples.
-  evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'd'), [5], **kw, seed=1)
+
+
+def test_combine_layouts_refuses_runs_of_other_episodes_or_n(monkeypatch, tmp_path, capsys):
+  """Runs of another episode seed or N are not the same samples: refused, by the
+  library and by `mjxnav combine-layouts` (exit 2); a run without a settings record
+  (an older sweep) combines with a note, and the combination then records none."""
+  from mjxnav import cli
+  evaluation = _layout_sweeps(monkeypatch, tmp_path, [('one', [1, 3], {}), ('a', [1], {}), ('b', [3], {}),
+                                                      ('d', [5], {'seed': 1}), ('e', [5], {'n_steps': 2})])
   with pytest.raises(ConfigError, match='different seed'):
     evaluation.combine_layouts(str(tmp_path / 'x'), [str(tmp_path / 'a'), str(tmp_path / 'd')], 'probe')
-  evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'e'), [5], **{**kw, 'n_steps': 2})
   with pytest.raises(ConfigError, match='different n_steps'):
     evaluation.combine_layouts(str(tmp_path / 'x'), [str(tmp_path / 'e'), str(tmp_path / 'b')], 'probe')
-  assert json.loads((tmp_path / 'ab' / 'sweep_layouts_settings.json').read_text()) == json.loads(
-      (tmp_path / 'one' / 'sweep_layouts_settings.json').read_text())
-  # A sweep from before the settings were recorded still combines (with a note).
-  # (into 'ab', whose record from the checked combination above must go)
+  capsys.readouterr()
+  # The command line; the table's title names the env the runs recorded.
+  ab = ['combine-layouts', str(tmp_path / 'a'), str(tmp_path / 'b'), '--out', str(tmp_path / 'ab')]
+  assert cli.main(ab[:3] + [str(tmp_path / 'e')] + ab[3:]) == 2
+  assert 'different n_steps' in capsys.readouterr().err
+  assert cli.main(ab) == 0
+  assert '2 layouts (1, 3) from 2 runs' in capsys.readouterr().out
+  assert (tmp_path / 'ab' / 'sweep_layouts.md').read_text() == (tmp_path / 'one' / 'sweep_layouts.md').read_text()
+  assert (tmp_path / 'ab' / 'sweep_layouts_settings.json').exists()
+  # Into the same --out, whose record from the checked combination must then go.
   (tmp_path / 'b' / 'sweep_layouts_settings.json').unlink()
   evaluation.combine_layouts(str(tmp_path / 'ab'), [str(tmp_path / 'a'), str(tmp_path / 'b')], 'probe')
   assert 'records no sweep_layouts_settings.json' in capsys.readouterr().out
   assert (tmp_path / 'ab' / 'sweep_layouts.md').read_text() == (tmp_path / 'one' / 'sweep_layouts.md').read_text()
   assert not (tmp_path / 'ab' / 'sweep_layouts_settings.json').exists()
-  # The command line: the env's name for the title comes from the runs' record.
-  from mjxnav import cli
-  assert cli.main(['combine-layouts', str(tmp_path / 'a'), str(tmp_path / 'b'), str(tmp_path / 'e'),
-                   '--out', str(tmp_path / 'cli')]) == 2
-  assert 'different n_steps' in capsys.readouterr().err
-  (tmp_path / 'b' / 'sweep_layouts_settings.json').write_text(
-      (tmp_path / 'a' / 'sweep_layouts_settings.json').read_text())
-  assert cli.main(['combine-layouts', str(tmp_path / 'a'), str(tmp_path / 'b'), '--out',
-                   str(tmp_path / 'cli')]) == 0
-  assert '2 layouts (1, 3) from 2 runs' in capsys.readouterr().out
-  assert (tmp_path / 'cli' / 'sweep_layouts.md').read_text() == (tmp_path / 'one' / 'sweep_layouts.md').read_text()
 
 
 def test_meta_dqn_learns_to_pick_the_right_policy_per_region(probe_meta):
