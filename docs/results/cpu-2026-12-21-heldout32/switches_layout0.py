@@ -1,7 +1,7 @@
 """Where the learned meta-policy switches on the training layout (layout 0, N = 1, the
-128 episodes of margin_layout0.py): per region theme, the share of steps under pi2,
+128 episodes of switching_margin.py on layout 0): per region theme, the share of steps under pi2,
 switches per 100 steps, and the lengths of its pi2 stretches in the light theme.
-Checks first that the episodes are margin_layout0.py's (the same returns).
+Checks first that the episodes are switching_margin.py's on layout 0 (the same returns).
 
     python docs/results/cpu-2026-12-21-heldout32/switches_layout0.py   # from the repo root
 """
@@ -20,7 +20,7 @@ kwargs = {**evaluation._eval_env_kwargs(evaluation.read_meta_spec(A + 'meta_n2')
 meta, selectors, _ = evaluation.build('turtlebot-compound', [A + 'pi1', A + 'pi2'], 1, A + 'meta_n2',
                                       None, kwargs, policies=['learned'])
 r = hier.make_evaluator(meta, selectors, 128, keep_traces=128)(jax.random.PRNGKey(2))[evaluation.LEARNED]
-np.testing.assert_array_equal(r.returns, json.load(open(OUT + 'margin_layout0.json'))['margin 0.0']['returns'])
+np.testing.assert_array_equal(r.returns, json.load(open(OUT + 'switching_margin0.json'))['margin 0.0']['returns'])
 a, reg = r.trace_active, r.trace_region
 alive = a >= 0
 switch = np.zeros_like(alive)
