@@ -370,3 +370,24 @@ def test_meta_env_renders_once_per_meta_step_for_open_loop_gaits():
   assert flops['lazy'] < 0.9 * flops['eager'], flops
   with pytest.raises(ConfigError, match='lazy_obs'):
     hier.MetaEnv(env, gaits, n_steps=3, trace_obs=True, lazy_obs=True)
+
+
+def test_obstacle_x_moves_the_block_its_region_and_its_ground():
+  """`obstacle_x` moves the block in the model (C `mj_ray` along the ground finds its
+  face there), the obstacle region (0.35 m before the face to 0.25 m after the back)
+  and the ground height; placements off the course are refused."""
+  env = mjxnav.make('hexapod-terrain', obs='proprio', obstacle_x=1.1)
+  m = env.mj_model
+  d = mujoco.MjData(m)
+  mujoco.mj_forward(m, d)
+  geomid = np.zeros(1, np.int32)
+  dist = mujoco.mj_ray(m, d, np.array([0.0, 0.3, 0.03]), np.array([1.0, 0.0, 0.0]),
+                       None, 1, -1, geomid)  # from beside the robot, along +x, robot excluded
+  assert geomid[0] == m.geom('obstacle').id and dist == pytest.approx(1.1, abs=1e-6)
+  xs = jnp.array([[0.74, 0.0], [0.76, 0.0], [1.64, 0.0], [1.66, 0.0]])
+  np.testing.assert_array_equal(env.course.region_at(xs), [0, 1, 1, 0])
+  ground = env.course.ground_height(jnp.array([[1.05, 0.0], [1.15, 0.0], [1.45, 0.0]]))
+  np.testing.assert_allclose(ground, [0.0, 0.06, 0.0])
+  for x in (0.5, 1.35):
+    with pytest.raises(ConfigError, match='obstacle_x'):
+      mjxnav.make('hexapod-terrain', obs='proprio', obstacle_x=x)

@@ -145,10 +145,12 @@ class HexapodCourse:
     g.rgba = [0.75, 0.2, 0.15, 1.0]
 
 
-def make_course(name: str, obstacle_height: float = 0.06) -> HexapodCourse:
-  """The named course: 'terrain' (block at x 0.8-1.1 m, goal 1.8 m) or 'flat' (3 m)."""
+def make_course(name: str, obstacle_height: float = 0.06,
+                obstacle_x: float = 0.8) -> HexapodCourse:
+  """The named course: 'terrain' (a 0.3 m block from x = `obstacle_x`, default 0.8 m,
+  goal 1.8 m) or 'flat' (3 m)."""
   if name == 'terrain':
-    return HexapodCourse('terrain', goal_x=1.8, obstacle=(0.8, 0.3, obstacle_height))
+    return HexapodCourse('terrain', goal_x=1.8, obstacle=(obstacle_x, 0.3, obstacle_height))
   if name == 'flat':
     return HexapodCourse('flat', goal_x=3.0)
   raise ConfigError(f"unknown hexapod course {name!r}; known: flat, terrain")
@@ -163,6 +165,9 @@ class HexapodConfig:
     obs: 'rgb' (camera, uint8 (48, 64, 3)) or 'proprio' (float32 (46,)).
     obstacle_height: height of the terrain course's block, m. The fast gait's feet
       clear ~0.03 m and cannot climb it; the high gait clears ~0.13 m.
+    obstacle_x: where the block's face is, m along +x (it is 0.3 m long; the goal
+      stays at 1.8 m). Moving it tests a meta-policy on a placement it did not train
+      on: one that reads the camera sees the block move, a timer would not.
     n_substeps: physics steps (5 ms each) per control step.
     forward_reward: reward per metre of forward (+x) torso motion.
     fall_penalty: subtracted on the step that falls.
@@ -179,6 +184,7 @@ class HexapodConfig:
   course: Literal['terrain', 'flat'] = 'terrain'
   obs: Literal['rgb', 'proprio'] = 'rgb'
   obstacle_height: float = 0.06
+  obstacle_x: float = 0.8
   n_substeps: int = 4
   forward_reward: float = 100.0
   fall_penalty: float = 10.0
@@ -200,6 +206,11 @@ class HexapodConfig:
     check(self.obs in ('rgb', 'proprio'), f"obs must be 'rgb' or 'proprio', got {self.obs!r}")
     check(0.0 < self.obstacle_height <= 0.2,
           f'obstacle_height must be in (0, 0.2] m, got {self.obstacle_height}')
+    # The obstacle region starts 0.35 m before the face, after the 0.2 m the gaits take
+    # to settle from the start; the block ends >= 0.2 m before the goal at 1.8 m.
+    check(0.55 <= self.obstacle_x <= 1.3,
+          f'obstacle_x must be in [0.55, 1.3] m (the block starts after the start zone '
+          f'and ends before the goal at 1.8 m), got {self.obstacle_x}')
     check(1 <= self.n_substeps <= 50, f'n_substeps must be in [1, 50], got {self.n_substeps}')
     check(0.0 < self.fall_height < 0.11,
           f'fall_height must be in (0, 0.11) m (the torso stands at ~0.113 m), '
@@ -243,7 +254,7 @@ class HexapodEnv(MjxEnv):
 
   def __init__(self, config: HexapodConfig = HexapodConfig()):
     self.config = config
-    self.course = make_course(config.course, config.obstacle_height)
+    self.course = make_course(config.course, config.obstacle_height, config.obstacle_x)
     super().__init__(build_model(self.course, config), config.n_substeps)
     m = self.mj_model
     self.torso_id = m.body('torso').id
