@@ -206,8 +206,8 @@ class HexapodConfig:
     check(self.obs in ('rgb', 'proprio'), f"obs must be 'rgb' or 'proprio', got {self.obs!r}")
     check(0.0 < self.obstacle_height <= 0.2,
           f'obstacle_height must be in (0, 0.2] m, got {self.obstacle_height}')
-    # The obstacle region starts 0.35 m before the face, after the 0.2 m the gaits take
-    # to settle from the start; the block ends >= 0.2 m before the goal at 1.8 m.
+    # So the obstacle region (from 0.35 m before the face) starts at x >= 0.2 m, clear
+    # of the start, and the block ends >= 0.2 m before the goal at 1.8 m.
     check(0.55 <= self.obstacle_x <= 1.3,
           f'obstacle_x must be in [0.55, 1.3] m (the block starts after the start zone '
           f'and ends before the goal at 1.8 m), got {self.obstacle_x}')
