@@ -14,8 +14,9 @@ For each placement: the table's rows (learned, region switcher, fast gait alone,
 gait alone), each row's success, return and time to the goal, and the share of its
 steps on the high gait with the torso before, inside and after the obstacle region
 (0.35 m before the face to 0.25 m past the back edge; the region switcher about 0,
-100, 0%, up to a meta-step late at each edge). Writes results.json, placements.md, traces.npz (every episode's torso xy and
-gait per low-level step) and, per placement, activation_map_x{X}.png.
+100, 0%, up to a meta-step late at each edge). Writes results.json, placements.md,
+traces.npz (every episode's torso xy and gait per low-level step) and, per
+placement, activation_map_x{X}.png.
 """
 
 from __future__ import annotations
@@ -29,18 +30,16 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-HIGH = 1  # the gaits' order in `HexapodEnv.named_policies`: fast, high
 
-
-def high_gait_shares(result, zone) -> tuple[float, float, float]:
-  """Share of the low-level steps run on the high gait with the torso before, inside
-  and after the obstacle region `zone` (x interval), over every episode's trace
-  (NaN where no step fell in a part)."""
+def high_gait_shares(result, zone, high: int) -> tuple[float, float, float]:
+  """Share of the low-level steps run on the high gait (meta-action `high`) with the
+  torso before, inside and after the obstacle region `zone` (x interval), over every
+  episode's trace (NaN where no step fell in a part)."""
   import numpy as np
   x, active = result.trace_xy[..., 0], result.trace_active
   ran = active >= 0
   parts = (x < zone[0], (x >= zone[0]) & (x < zone[1]), x >= zone[1])
-  return tuple(float((active[ran & part] == HIGH).mean()) if (ran & part).any()
+  return tuple(float((active[ran & part] == high).mean()) if (ran & part).any()
                else float('nan') for part in parts)
 
 
@@ -61,6 +60,9 @@ def main(argv=None):
   spec = evaluation.read_meta_spec(args.meta)
   if spec['env'] != 'hexapod-terrain':
     raise SystemExit(f"{args.meta} was trained on {spec['env']}, not hexapod-terrain")
+  if 'high' not in spec['low']:
+    raise SystemExit(f"{args.meta} sequences {spec['low']}, not the 'high' gait")
+  high = spec['low'].index('high')  # meta-actions index train-meta's --low list
   out = Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   base = {k: v for k, v in spec.get('env_kwargs', {}).items() if k != 'obstacle_x'}
@@ -82,7 +84,7 @@ def main(argv=None):
     for name, r in results.items():
       s = r.summary()
       ok = r.success > 0
-      shares = high_gait_shares(r, zone)
+      shares = high_gait_shares(r, zone, high)
       rows[name] = {**s, 'goal_time_s': float(r.length[ok].mean() * dt) if ok.any() else None,
                     'high_share_before_in_after': [None if np.isnan(v) else v for v in shares]}
       key = f'x{x:.2f}/{evaluation.short_name(name)}'
