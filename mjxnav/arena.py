@@ -16,6 +16,13 @@ goal (last) cell; `progress` is the arc length of the nearest point on it, divid
 its length (0 at the start cell's centre, 1 on entering the goal cell). `region_at` and
 `progress` take jnp arrays and work inside jit/vmap (grid lookups, no Python loops).
 
+Layouts of one course can share one compilation: `common_padding` gives sizes that fit
+them all (grid shape, wall count), and a course built with that `pad` has its grid,
+floor texture and wall list at exactly those sizes (neutral cells; tiny stand-in walls
+in an outside corner cell, hidden behind the corridor's walls). Its jnp queries read
+`Course.arrays`, so the arrays of another layout padded alike can replace them inside a
+traced function (`mjxnav.envs.turtlebot.TurtlebotEnv.use_layout`).
+
 Walls take no part in contact (contype = conaffinity = 0): the env ends an episode on
 the LIDAR's minimum range before the body could reach one, and 60 box pairs per physics
 substep would cost more than the rest of the model. The floor is one plane whose texture
@@ -25,6 +32,7 @@ has one texel per cell, coloured by the cell's theme.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Sequence
 
 import jax.numpy as jnp
@@ -65,6 +73,18 @@ class Block:
   theme: int
   layout: str
   cells: int
+
+
+@dataclasses.dataclass(frozen=True)
+class LayoutPadding:
+  """Sizes for layouts of one course whose arrays stack: a grid of `grid_shape`
+  (x, y) cells and `n_walls` wall boxes (`common_padding`)."""
+  grid_shape: tuple[int, int]
+  n_walls: int
+
+  def as_tuple(self) -> tuple[int, int, int]:
+    """(grid x, grid y, walls): the env option `layout_pad`."""
+    return (int(self.grid_shape[0]), int(self.grid_shape[1]), int(self.n_walls))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,12 +177,24 @@ class Course:
     regions: int (n,) region label (theme index) of each cell.
     walls: float (k, 6) boxes as (cx, cy, cz, hx, hy, hz), axis-aligned.
     wall_regions: int (k,) theme of each wall.
+    model_walls: float (k', 6) the walls in the model: `walls`, then with a `pad` the
+      stand-ins up to its wall count.
     start_xy: float (2,) start cell centre; start_yaw: heading along the path (rad).
+    arrays: what the jnp queries read (numpy; the same keys and shapes for every
+      layout of one course and pad): grid int32 (gx, gy) path index per cell (-1 off
+      the path), grid_origin int32 (2,), regions int32 (n,), centres float32 (n, 2),
+      walls float32 (k', 6).
   """
 
-  def __init__(self, spec: CourseSpec, seed: int = 0):
+  def __init__(self, spec: CourseSpec, seed: int = 0,
+               pad: LayoutPadding | tuple[int, int, int] | None = None):
     self.spec = spec
     self.seed = int(seed)
+    if pad is not None and not isinstance(pad, LayoutPadding):
+      if len(pad) != 3:
+        raise ConfigError(f'a layout pad is (grid x, grid y, walls), got {tuple(pad)}')
+      pad = LayoutPadding((int(pad[0]), int(pad[1])), int(pad[2]))
+    self.pad = pad
     rng = np.random.default_rng(self.seed)
     for _ in range(10_000):
       result = _walk(spec, rng)
@@ -181,11 +213,28 @@ class Course:
     self.length = (self.n - 1.5) * cs
     self._build_grid()
     self._build_walls()
+    self.arrays = {
+        'grid': self.grid.astype(np.int32),
+        'grid_origin': np.asarray(self.grid_origin, np.int32),
+        'regions': self.regions.astype(np.int32),
+        'centres': self.centres.astype(np.float32),
+        'walls': self.model_walls.astype(np.float32)}
 
   # ---------------------------------------------------------------- geometry
   def _build_grid(self):
+    # A ring of neutral cells around the path; a pad grows the grid at +x and -y, so
+    # the floor texture keeps each cell's texels (rows run from the +y edge, columns
+    # from the -x edge) and its mip levels.
     lo = self.cells.min(0) - 1
     hi = self.cells.max(0) + 1
+    if self.pad is not None:
+      need = hi - lo + 1
+      if self.pad.grid_shape[0] < need[0] or self.pad.grid_shape[1] < need[1]:
+        raise ConfigError(f'course {self.spec.name!r} seed {self.seed} needs a grid of '
+                          f'{need[0]}x{need[1]} cells; the pad has '
+                          f'{self.pad.grid_shape[0]}x{self.pad.grid_shape[1]}')
+      hi = np.array([lo[0] + self.pad.grid_shape[0] - 1, hi[1]])
+      lo = np.array([lo[0], hi[1] - self.pad.grid_shape[1] + 1])
     self.grid_origin = lo
     grid = -np.ones(hi - lo + 1, dtype=np.int32)
     for k, c in enumerate(self.cells):
@@ -231,22 +280,36 @@ class Course:
         themes.append(theme)
     self.walls = np.array(walls, dtype=np.float64)
     self.wall_regions = np.array(themes, dtype=np.int32)
+    self.model_walls = self.walls
+    if self.pad is not None:
+      extra = self.pad.n_walls - len(self.walls)
+      if extra < 0:
+        raise ConfigError(f'course {self.spec.name!r} seed {self.seed} has '
+                          f'{len(self.walls)} walls; the pad has room for {self.pad.n_walls}')
+      # Stand-ins as tall as the walls (one height class for the renderer), in the
+      # grid's corner cell: off the path, so behind the corridor's walls from inside
+      # (out of every view and LIDAR scan) and farther than they are.
+      corner = self.grid_origin * cs
+      stand_in = (corner[0], corner[1], h / 2, t / 2, t / 2, h / 2)
+      self.model_walls = np.concatenate([self.walls, np.array([stand_in] * extra).reshape(-1, 6)])
 
   # ---------------------------------------------------------------- queries
   def cell_index(self, xy):
     """Path index of the cell containing `xy` (float (..., 2)); -1 outside. jnp."""
     xy = jnp.asarray(xy)
-    ij = jnp.floor(xy / self.spec.cell_size + 0.5).astype(jnp.int32) - jnp.asarray(self.grid_origin)
-    shape = jnp.asarray(self.grid.shape)
+    grid = jnp.asarray(self.arrays['grid'])
+    ij = (jnp.floor(xy / self.spec.cell_size + 0.5).astype(jnp.int32)
+          - jnp.asarray(self.arrays['grid_origin']))
+    shape = jnp.asarray(grid.shape)
     inside = jnp.all((ij >= 0) & (ij < shape), axis=-1)
     ij = jnp.clip(ij, 0, shape - 1)
-    k = jnp.asarray(self.grid)[ij[..., 0], ij[..., 1]]
+    k = grid[ij[..., 0], ij[..., 1]]
     return jnp.where(inside, k, -1)
 
   def region_at(self, xy):
     """Region label (int32) at `xy` (float (..., 2)); -1 outside the course. jnp."""
     k = self.cell_index(xy)
-    return jnp.where(k >= 0, jnp.asarray(self.regions, jnp.int32)[jnp.maximum(k, 0)], -1)
+    return jnp.where(k >= 0, jnp.asarray(self.arrays['regions'])[jnp.maximum(k, 0)], -1)
 
   def region_ahead(self, progress, distance):
     """Region label (int32) of the centreline point `distance` m further along the
@@ -263,7 +326,7 @@ class Course:
     xy = jnp.asarray(xy, jnp.float32)
     k = self.cell_index(xy)
     kk = jnp.clip(k, 0, self.n - 1)
-    centres = jnp.asarray(self.centres, jnp.float32)
+    centres = jnp.asarray(self.arrays['centres'])
     cs = self.spec.cell_size
 
     def project(a_idx, b_idx):
@@ -296,7 +359,7 @@ class Course:
     s = jnp.clip(jnp.asarray(s, jnp.float32), 0.0, (self.n - 1) * cs)
     i = jnp.clip(jnp.floor(s / cs).astype(jnp.int32), 0, self.n - 2)
     frac = (s - i * cs) / cs
-    centres = jnp.asarray(self.centres, jnp.float32)
+    centres = jnp.asarray(self.arrays['centres'])
     return centres[i] + frac[..., None] * (centres[i + 1] - centres[i])
 
   def wall_distance(self, xy):
@@ -304,7 +367,7 @@ class Course:
 
     This is the minimum range of an ideal planar LIDAR at `xy` below the wall tops.
     """
-    w = jnp.asarray(self.walls, jnp.float32)
+    w = jnp.asarray(self.arrays['walls'])
     q = jnp.abs(jnp.asarray(xy, jnp.float32)[None, :] - w[:, :2]) - w[:, 3:5]
     outside = jnp.linalg.norm(jnp.maximum(q, 0.0), axis=-1)
     inside = jnp.minimum(jnp.max(q, -1), 0.0)
@@ -364,7 +427,9 @@ class Course:
     t_brick.data = np.ascontiguousarray(brick).tobytes()
     spec.add_material(name='wall_dark', rgba=list(THEMES[1].wall_rgba), specular=0.0)
     brick_materials = {}
-    for i, (w, r) in enumerate(zip(self.walls, self.wall_regions)):
+    themes = np.concatenate([self.wall_regions,
+                             np.ones(len(self.model_walls) - len(self.walls), np.int32)])
+    for i, (w, r) in enumerate(zip(self.model_walls, themes)):
       if r == 0:
         length = 2 * max(w[3], w[4])
         name = f'wall_brick_{length:.3f}'
@@ -412,11 +477,43 @@ class Course:
     ax.set_ylabel('y (m)')
 
 
-def make_course(name: str, seed: int = 0) -> Course:
-  """Builds the named course (see `COURSES`) with a layout seed."""
+def make_course(name: str, seed: int = 0,
+                pad: LayoutPadding | tuple[int, int, int] | None = None) -> Course:
+  """Builds the named course (see `COURSES`) with a layout seed (and a `pad`)."""
   if name not in COURSES:
     raise unknown('course', name, COURSES)
-  return Course(COURSES[name], seed)
+  return Course(COURSES[name], seed, pad)
+
+
+# `standard_padding` fits the layouts of these seeds (and, its margins tell, most others).
+STANDARD_PAD_SEEDS = range(256)
+
+
+@functools.cache
+def standard_padding(name: str) -> LayoutPadding:
+  """The pad that layouts of course `name` share by default (`padding_for`): the
+  smallest that fits seeds `STANDARD_PAD_SEEDS` (compound: a 27x26 grid, 44 walls,
+  against 35 walls on average). Fixed per course, so that a layout's episodes do not
+  depend on the other layouts evaluated beside it."""
+  return common_padding(name, STANDARD_PAD_SEEDS)
+
+
+def padding_for(name: str, seed: int) -> LayoutPadding:
+  """`standard_padding(name)`, grown where layout `seed` needs more (such a layout
+  compiles apart from the standard ones)."""
+  std, own = standard_padding(name), common_padding(name, [seed])
+  return LayoutPadding((max(std.grid_shape[0], own.grid_shape[0]),
+                        max(std.grid_shape[1], own.grid_shape[1])),
+                       max(std.n_walls, own.n_walls))
+
+
+def common_padding(name: str, seeds: Sequence[int]) -> LayoutPadding:
+  """The smallest pad that fits every layout `seeds` of course `name`."""
+  courses = [make_course(name, s) for s in seeds]
+  if not courses:
+    raise ConfigError('common_padding needs at least one course seed')
+  shape = np.max([c.grid.shape for c in courses], axis=0)
+  return LayoutPadding((int(shape[0]), int(shape[1])), max(len(c.walls) for c in courses))
 
 
 def course_names() -> Sequence[str]:

@@ -473,7 +473,9 @@ def build_parser() -> argparse.ArgumentParser:
                       'as the samples (sweep_layouts_paired.json); run again into the same '
                       '--out (interrupted, or with more layouts), a layout evaluated before '
                       'with the same policies and settings is read back from layouts/; runs '
-                      'over different layouts combine with `mjxnav combine-layouts`')
+                      'over different layouts combine with `mjxnav combine-layouts`. '
+                      'Turtlebot layouts share one compilation (each built at its '
+                      "course's standard size: env option layout_pad)")
   s.add_argument('--policies', nargs='+', metavar='NAME',
                  help='only these rows (fewer is faster; each plays the episodes it plays in '
                       'the full table): learned, region, ahead, sight, single, and each '

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxnav import hier
+from mjxnav import arena, hier
 from mjxnav.errors import CheckpointError, ConfigError
 
 LEARNED = 'meta-policy (learned)'
@@ -440,8 +440,11 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   layouts no policy trained on: does sequencing generalise where a single policy
   trained on one layout may have learned that layout by heart?
 
-  A layout is the model itself (walls are static geoms), so each one compiles its
-  own sweep. Writes sweep_layouts.{json,md,png}, sweep_layouts_settings.json (what
+  Where the env's layouts can be data (`envs.EnvSpec.layouts_as_data`: the
+  Turtlebot courses), every layout is built at its course's standard pad
+  (`arena.padding_for`, as env option `layout_pad` unless given) and one compiled
+  evaluator plays them all (`hier.make_evaluator(..., layouts=True)`), the policies
+  loaded once; elsewhere a layout is the model itself and compiles its own. Writes sweep_layouts.{json,md,png}, sweep_layouts_settings.json (what
   every layout shares: policies' fingerprints, env options, N, episodes, episode
   seed; `combine_layouts` checks it) and, on Turtlebot courses, each
   layout's episode_ends_layout{seed}.png (rows hold `reached`). Where the learned
@@ -468,16 +471,31 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   # What every layout's episodes share, for `combine_layouts` to check runs against.
   (out / _SWEEP_SETTINGS).write_text(json.dumps(_sweep_settings(
       env_name, fingerprints, base_kwargs, n_steps, episodes, seed, policies), indent=1))
+  data_course = _layout_course(env_name, base_kwargs)
+  evaluators = {}  # layout_pad -> an evaluator taking layouts as data
   for cs in course_seeds:
     kwargs = {**base_kwargs, 'course_seed': cs}
+    if data_course and 'layout_pad' not in kwargs:
+      kwargs['layout_pad'] = arena.padding_for(data_course, cs).as_tuple()
     key = _results_key(env_name, fingerprints, kwargs, n_steps, episodes, seed, policies)
     built = {}
 
     def evaluate():
-      meta, selectors, _ = build(env_name, low, n_steps, meta_dir, single, kwargs,
-                                 policies=policies)
-      built['env'] = meta.env
-      return hier.make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
+      if not data_course:
+        meta, selectors, _ = build(env_name, low, n_steps, meta_dir, single, kwargs,
+                                   policies=policies)
+        built['env'] = meta.env
+        return hier.make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
+      pad = tuple(kwargs['layout_pad'])
+      if pad in evaluators:
+        built['env'] = _course_env(env_name, kwargs)
+      else:
+        meta, selectors, _ = build(env_name, low, n_steps, meta_dir, single, kwargs,
+                                   policies=policies)
+        built['env'] = meta.env
+        evaluators[pad] = hier.make_evaluator(meta, selectors, episodes, keep_traces=1,
+                                              layouts=True)
+      return evaluators[pad](jax.random.PRNGKey(seed), built['env'].layout_arrays())
     res, _ = _read_back_or_evaluate(f'layout {cs}', out / 'layouts' / f'layout{cs}.npz', key,
                                     evaluate)
     by_layout.append(res)
@@ -499,6 +517,16 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
     pooled = _write_layouts(out, rows, by_layout, course_seeds[:len(by_layout)],
                             env_name, episodes)
   return {'rows': rows, 'paired_pooled': pooled}
+
+
+def _layout_course(env_name: str, env_kwargs: dict) -> str | None:
+  """The course whose layouts `sweep_layouts` plays as data in env `env_name`, or None
+  where the env's layouts are not data (then each compiles on its own)."""
+  from mjxnav import envs
+  if env_name not in {s.name for s in envs.registered_envs()}:
+    return None
+  spec = envs.spec(env_name)
+  return env_kwargs.get('course', spec.kwargs.get('course')) if spec.layouts_as_data else None
 
 
 def _fingerprint(spec: str | None):

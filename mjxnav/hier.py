@@ -359,7 +359,8 @@ class EvalResult:
 
 
 def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_episodes: int,
-                   max_meta_steps: int | None = None, keep_traces: int = 4, mesh=None):
+                   max_meta_steps: int | None = None, keep_traces: int = 4, mesh=None,
+                   layouts: bool = False):
   """Builds one jitted function `run(key) -> {name: arrays}` over all selectors.
 
   Every selector plays `num_episodes` fresh episodes (vmapped) of at most
@@ -367,9 +368,17 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
   are split over the devices of `mesh` (default: every device; `shard_map`), episode
   i from key i of `split(key, num_episodes)` whatever the device count. Selectors run
   one after another, so a selector's episodes are the same with or without the others.
+
+  `layouts=True`: `run(key, layout)` plays the episodes on `layout`, the
+  `layout_arrays()` of an env of the same course padded alike (the low-level env's
+  `use_layout`; e.g. the Turtlebot's with `layout_pad`): one compilation serves every
+  such layout, with the same episodes as an env built for that layout.
   """
   if num_episodes < 1:
     raise ConfigError(f'num_episodes must be >= 1, got {num_episodes}')
+  if layouts and not hasattr(meta_env.env, 'use_layout'):
+    raise ConfigError(f'{type(meta_env.env).__name__} cannot take its layout as data '
+                      '(no use_layout)')
   steps = int(max_meta_steps or meta_env.episode_length)
   names = tuple(selectors)
   branches = [lambda o, i, k, f=selectors[n]: jnp.asarray(f(o, i, k), jnp.int32) for n in names]
@@ -379,7 +388,13 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
     # compile time stays that of one).
     return jax.lax.switch(which, branches, obs, info, key)
 
-  def episode(which, key):
+  def episode(which, key, layout=None):
+    if layout is None:
+      return layout_episode(which, key)
+    with meta_env.env.use_layout(layout):
+      return layout_episode(which, key)
+
+  def layout_episode(which, key):
     k_reset, k_run = jax.random.split(key)
     state = meta_env.reset(k_reset)
 
@@ -410,10 +425,13 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
             xy.reshape(-1, 2), active.reshape(-1), region.reshape(-1))
 
   combos = [(j,) for j in range(len(names))]
-  run = _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh)
+  run = _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts)
 
-  def evaluate(key) -> dict[str, EvalResult]:
-    raw = run(key)
+  def evaluate(key, layout=None) -> dict[str, EvalResult]:
+    if (layout is None) == layouts:
+      raise ConfigError('this evaluator takes a layout (made with layouts=True)' if layouts
+                        else 'this evaluator plays its env\'s own layout (layouts=False)')
+    raw = run(key, *(() if layout is None else (layout,)))
     return {n: EvalResult(n, *raw[j]) for j, n in enumerate(names)}
 
   evaluate.jitted = run.jitted
@@ -507,10 +525,11 @@ def _episode_end(inner: State):
 _PER_EPISODE = 7
 
 
-def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh):
+def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts=False):
   """`run(key)` -> per combo a tuple of numpy arrays (the `_PER_EPISODE` outcomes:
   (E, ...); traces: (keep_traces, T, ...)) of `episode(*combo, key_i)` over
-  episodes i, in one jitted call with the episodes split over the devices of `mesh`
+  episodes i (`layouts`: `run(key, layout)` of `episode(*combo, key_i, layout)`,
+  the layout pytree on every device), in one jitted call with the episodes split over the devices of `mesh`
   (default: every device; `shard_map`). Episode i gets key i of
   `split(key, num_episodes)` whatever the device count; every combo plays the same keys.
   The combos run one after another, each as one batch of its episodes, so a combo's
@@ -528,32 +547,33 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh):
   kt = min(keep_traces, padded // n_dev)
   columns = tuple(jnp.asarray(np.array(col)) for col in zip(*combos))
 
-  def shard(keys):
+  def shard(keys, *layout):
     # A loop over combos of a vmap over episodes: the combo stays unbatched, so the
     # selector's switch runs one branch (a vmapped index would run every selector on
     # every episode), one episode is compiled for all combos, and each combo's physics
     # batch is its episodes alone.
     def combo_rows(combo):
-      res = jax.vmap(lambda k: episode(*combo, k))(keys)
+      res = jax.vmap(lambda k: episode(*combo, k, *layout))(keys)
       return tuple(res[:_PER_EPISODE]) + tuple(x[:kt] for x in res[_PER_EPISODE:])
 
     res = jax.lax.map(combo_rows, columns)
     return [tuple(x[c] for x in res) for c in range(len(combos))]
 
-  sharded = distributed.shard_map(shard, mesh, in_specs=P(distributed.AXIS),
-                                  out_specs=P(distributed.AXIS))
+  sharded = distributed.shard_map(
+      shard, mesh, in_specs=(P(distributed.AXIS), P()) if layouts else P(distributed.AXIS),
+      out_specs=P(distributed.AXIS))
 
   # Results are gathered onto every device (every process can read them).
   @functools.partial(jax.jit, out_shardings=NamedSharding(mesh, P()))
-  def jitted(key):
+  def jitted(key, *layout):
     keys = jax.random.split(key, num_episodes)
     pad = jnp.zeros((padded - num_episodes,) + keys.shape[1:], keys.dtype)
-    out = sharded(jnp.concatenate([keys, pad]))
+    out = sharded(jnp.concatenate([keys, pad]), *layout)
     return [tuple(x[:num_episodes] for x in v[:_PER_EPISODE])
             + tuple(x[:keep_traces] for x in v[_PER_EPISODE:]) for v in out]
 
-  def run(key):
-    return [tuple(np.asarray(x) for x in v) for v in jax.device_get(jitted(key))]
+  def run(key, *layout):
+    return [tuple(np.asarray(x) for x in v) for v in jax.device_get(jitted(key, *layout))]
 
   run.jitted = jitted
   return run

@@ -348,3 +348,112 @@ def test_camera_sees_each_theme():
   g = np.asarray(jax.jit(genv.reset)(jax.random.PRNGKey(0)).obs, np.float32)[..., 0]
   c = np.asarray(jax.jit(cenv.reset)(jax.random.PRNGKey(0)).obs, np.float32)
   np.testing.assert_allclose(g, c @ np.array([0.299, 0.587, 0.114]), atol=0.51)
+
+
+def test_a_padded_course_answers_as_its_unpadded_self():
+  """A layout at a pad (a bigger grid, stand-in walls) is the same course: its jnp
+  queries agree exactly with the unpadded layout's everywhere on its grid, its floor
+  texture holds the unpadded one's texels at the same rows and columns, and a pad
+  too small for the layout is refused."""
+  seeds = [0, 1, 2, 3]
+  pad = arena.common_padding('tiny-compound', seeds)
+  rng = np.random.default_rng(0)
+  shapes = set()
+  for seed in seeds:
+    plain = arena.make_course('tiny-compound', seed)
+    padded = arena.make_course('tiny-compound', seed, pad)
+    shapes.add(tuple((k, v.shape) for k, v in padded.arrays.items()))
+    assert len(padded.model_walls) == pad.n_walls
+    lo = padded.grid_origin * 0.5 - 0.25
+    xy = jnp.asarray(lo + rng.random((2000, 2)) * np.array(pad.grid_shape) * 0.5, jnp.float32)
+    for query in ('cell_index', 'region_at', 'progress'):
+      np.testing.assert_array_equal(getattr(padded, query)(xy), getattr(plain, query)(xy), query)
+    # Wall distance from the path (where the robot can be): the stand-ins are farther.
+    on_path = jnp.asarray(plain.centres + rng.uniform(-0.2, 0.2, plain.centres.shape), jnp.float32)
+    np.testing.assert_array_equal(jax.vmap(padded.wall_distance)(on_path),
+                                  jax.vmap(plain.wall_distance)(on_path))
+    floors = []
+    for course in (plain, padded):
+      spec = mujoco.MjSpec()
+      course.add_to_spec(spec)
+      m = spec.compile()
+      t = m.texture('course_floor')
+      floors.append(m.tex_data[t.adr[0]:t.adr[0] + t.height[0] * t.width[0] * 3]
+                    .reshape(t.height[0], t.width[0], 3))
+    h, w = floors[0].shape[:2]
+    np.testing.assert_array_equal(floors[1][:h, :w], floors[0])  # grown at +x and -y
+    assert np.all(floors[1][h:] == 150) and np.all(floors[1][:, w:] == 150)
+  assert len(shapes) == 1  # every layout's arrays stack
+  small = arena.LayoutPadding((pad.grid_shape[0] - 1, pad.grid_shape[1]), pad.n_walls)
+  big = max(seeds, key=lambda s: arena.make_course('tiny-compound', s).grid.shape[0])
+  with pytest.raises(ConfigError, match='needs a grid'):
+    arena.make_course('tiny-compound', big, small)
+  few = min(len(arena.make_course('tiny-compound', s).walls) for s in seeds) - 1
+  with pytest.raises(ConfigError, match='room for'):
+    arena.make_course('tiny-compound', 0, (pad.grid_shape[0], pad.grid_shape[1], few))
+  with pytest.raises(ConfigError, match='layout_pad'):
+    mjxnav.make('turtlebot-tiny-compound', layout_pad=(20, 20))
+
+
+def test_layouts_as_data_play_as_envs_built_for_them(monkeypatch, tmp_path):
+  """A layout sweep of the Turtlebot loads its policies once and compiles one
+  evaluator for every layout. Each layout's episodes (selectors reading the camera,
+  the course ahead, the region label) equal those of `make_evaluator` on an env built
+  for that layout at the same pad, to the bit; and the pad changes nothing an episode
+  sees, but a few pixels of distant floor."""
+  from mjxnav import evaluation, hier
+  opts = dict(width=16, height=12)
+  built = []
+
+  def build(env_name, low, n_steps, meta_dir, single, kwargs, policies=None):
+    env = mjxnav.make(env_name, **kwargs).unwrapped
+    built.append(kwargs['course_seed'])
+    meta = hier.MetaEnv(env, [hier.ConstantPolicy(turtlebot.FORWARD, 'forward'),
+                              hier.ConstantPolicy(turtlebot.LEFT, 'left')], n_steps)
+    return meta, {'sight': env.sight_selector([0, 1], threshold=0.5),
+                  'ahead': env.lookahead_selector([0, 1], 0.3),
+                  'region': hier.region_selector([1, 0]),
+                  'forward alone': hier.constant_selector(0)}, ['forward', 'left']
+
+  saved = {}
+  save = evaluation._save_results
+  monkeypatch.setattr(evaluation, 'build', build)
+  monkeypatch.setattr(evaluation, '_save_results',
+                      lambda path, key, res: (saved.setdefault(path.stem, res), save(path, key, res)))
+  made = []
+  make = hier.make_evaluator
+  monkeypatch.setattr(hier, 'make_evaluator', lambda *a, **k: made.append(make(*a, **k)) or made[-1])
+  evaluation.sweep_layouts('turtlebot-tiny-compound', ['forward', 'left'], None, str(tmp_path),
+                           [0, 3], episodes=4, env_kwargs=opts, n_steps=2)
+  assert built == [0] and len(made) == 1 and made[0].jitted._cache_size() == 1
+  pad = arena.padding_for('tiny-compound', 3).as_tuple()
+  own = hier.make_evaluator(*build('turtlebot-tiny-compound', None, 2, None, None,
+                                   {**opts, 'course_seed': 3, 'layout_pad': pad})[:2], 4,
+                            keep_traces=1)(jax.random.PRNGKey(0))
+  for name, r in own.items():
+    for field in ('returns', 'success', 'length', 'collision', 'end_xy', 'end_progress',
+                  'trace_xy', 'trace_active', 'trace_region'):
+      np.testing.assert_array_equal(getattr(saved['layout3'][name], field), getattr(r, field),
+                                    f'{name} {field}')
+  # The two layouts part (layout 3 turns a cell sooner): the evaluator did play layout
+  # 3, not its builder's layout 0.
+  assert not np.array_equal(saved['layout0']['forward alone'].end_xy, own['forward alone'].end_xy)
+  # Padded or not, the same frames but where the floor is far: there the coarse mip
+  # levels of the bigger floor texture average other texels (non-power-of-two levels;
+  # at 16x12, 4 pixels of 3,072 from these 16 resets, 3 levels apart).
+  plain = mjxnav.make('turtlebot-tiny-compound', course_seed=3, **opts).unwrapped
+  padded = mjxnav.make('turtlebot-tiny-compound', course_seed=3, layout_pad=pad, **opts).unwrapped
+  keys = jax.random.split(jax.random.PRNGKey(1), 16)
+  a, b = (np.asarray(jax.jit(jax.vmap(lambda k, e=e: e.reset(k).obs))(keys)).astype(int)
+          for e in (plain, padded))
+  differ = np.any(a != b, axis=-1)
+  assert differ.mean() < 5e-3 and np.abs(a - b).max() <= 8
+  assert not differ[:, 8:].any()  # the floor near the robot (bottom third) is the same
+  with pytest.raises(ConfigError, match='layout_pad'):
+    plain.layout_arrays()
+  with pytest.raises(ConfigError, match='same course'):
+    with padded.use_layout(mjxnav.make('turtlebot-tiny-compound', layout_pad=(20, 20, 30),
+                                       **opts).unwrapped.layout_arrays()):
+      pass
+  with pytest.raises(ConfigError, match='takes a layout'):
+    made[0](jax.random.PRNGKey(0))

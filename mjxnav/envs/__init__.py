@@ -18,14 +18,19 @@ class EnvSpec:
   entry_point: str  # "module:callable" returning an env
   summary: str
   kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+  # Its layouts (course seeds) can be data of one compilation: the env takes a
+  # `layout_pad` and has `layout_arrays` / `use_layout` (the plain Turtlebot).
+  layouts_as_data: bool = False
 
 
 _REGISTRY: dict[str, EnvSpec] = {}
 
 
-def register(name: str, entry_point: str, summary: str, **kwargs) -> None:
-  """Registers an env factory under `name` (`entry_point` is "module:function")."""
-  _REGISTRY[name] = EnvSpec(name, entry_point, summary, kwargs)
+def register(name: str, entry_point: str, summary: str, *, layouts_as_data: bool = False,
+             **kwargs) -> None:
+  """Registers an env factory under `name` (`entry_point` is "module:function";
+  `kwargs` are the env's options; `layouts_as_data`: see `EnvSpec`)."""
+  _REGISTRY[name] = EnvSpec(name, entry_point, summary, kwargs, layouts_as_data)
 
 
 def registered_envs() -> list[EnvSpec]:
@@ -65,25 +70,25 @@ def make(name: str, **overrides):
 # The built-in envs. Each module documents its config.
 register('turtlebot-env1', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, elementary course 1: brick walls, plain floor, long straights',
-         course='env1')
+         course='env1', layouts_as_data=True)
 register('turtlebot-env2', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, elementary course 2: black walls, purple floor, tight and winding',
-         course='env2')
+         course='env2', layouts_as_data=True)
 register('turtlebot-env1-long', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, course 1 at 48 cells: more layouts to train pi1 on (random starts)',
-         course='env1-long')
+         course='env1-long', layouts_as_data=True)
 register('turtlebot-env2-long', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, course 2 at 48 cells: more layouts to train pi2 on (random starts)',
-         course='env2-long')
+         course='env2-long', layouts_as_data=True)
 register('turtlebot-compound', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, compound course through both themes (3 theme switches)',
-         course='compound')
+         course='compound', layouts_as_data=True)
 register('turtlebot-tiny', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, a short straight corridor (tests, CPU demos)',
-         course='tiny')
+         course='tiny', layouts_as_data=True)
 register('turtlebot-tiny-compound', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, a short compound course (CPU demo of the hierarchy)',
-         course='tiny-compound')
+         course='tiny-compound', layouts_as_data=True)
 register('turtlebot-dynamic', 'mjxnav.envs.dynamic:make_dynamic',
          'Turtlebot, LIDAR, wide corridor with static boxes and boxes sliding across it',
          course='dynamic')

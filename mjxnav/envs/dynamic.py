@@ -256,6 +256,7 @@ class DynamicEnv(turtlebot.TurtlebotEnv):
     yaw             float32 () robot heading (rad), for plots
   """
   meta_info_keys = ('threat_distance',)  # the hand-crafted switcher's input
+  layouts_as_data = False  # the obstacles' cells come from the layout
 
   def __init__(self, config: DynamicConfig = DynamicConfig()):
     super().__init__(config)

@@ -29,13 +29,21 @@ Observations (`obs`): 'rgb' uint8 (H, W, 3) from the robot's camera, 'gray' uint
 last k frames along the last axis (oldest first).
 
 Actions outside {0, 1, 2} raise outside jit; inside jit they are clipped.
+
+Layouts as data (`layout_pad`): envs of one course built with the same pad (e.g.
+`arena.common_padding` of their seeds) have arrays of the same shapes, so one
+compiled function can run any of them: `env.layout_arrays()` gives a layout's
+(course grid and walls, wall positions in the MJX model, renderer tables, start
+poses), and `with env.use_layout(arrays):` traces the env on those instead of its own
+(`hier.make_evaluator(..., layouts=...)`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
-from typing import Literal
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
@@ -88,6 +96,9 @@ class TurtlebotConfig:
   episode_length: int = 0  # 0: the course's default (EPISODE_LENGTHS)
   render_method: str = 'auto'
   render_shading: str = 'auto'  # Renderer.build's shading: 'auto', 'xla' or 'pallas'
+  # () or (grid x, grid y, walls): the course at these sizes (`arena.LayoutPadding`),
+  # so that layouts padded alike share compilations (`TurtlebotEnv.use_layout`).
+  layout_pad: tuple[int, ...] = ()
 
   def validate(self) -> 'TurtlebotConfig':
     if self.course not in arena.COURSES:
@@ -104,6 +115,9 @@ class TurtlebotConfig:
         raise ConfigError(f'{name} must be >= 1, got {getattr(self, name)}')
     if self.course_seed < 0:
       raise ConfigError(f'course_seed must be >= 0, got {self.course_seed}')
+    if self.layout_pad and (len(self.layout_pad) != 3 or min(self.layout_pad) < 1):
+      raise ConfigError('layout_pad must be () or three positive integers (grid x, grid y, '
+                        f'walls), got {tuple(self.layout_pad)}')
     if not 0.0 <= self.random_start_fraction <= 1.0:
       raise ConfigError('random_start_fraction must be in [0, 1]')
     if self.episode_length < 0:
@@ -148,10 +162,14 @@ def _settled_pose(mj_model: mujoco.MjModel) -> tuple[jax.Array, jax.Array]:
 
 class TurtlebotEnv(base.MjxEnv):
   """A brax-style MJX env of the Turtlebot on one course. See the module docstring."""
+  # Whether `use_layout` can run this env on another layout's arrays (a subclass that
+  # places scene objects from the layout cannot).
+  layouts_as_data = True
 
   def __init__(self, config: TurtlebotConfig = TurtlebotConfig()):
     self.config = config.validate()
-    self.course = arena.make_course(config.course, config.course_seed)
+    self.course = arena.make_course(config.course, config.course_seed,
+                                    tuple(config.layout_pad) or None)
     mj_model = self._build_model(self.course)
     super().__init__(mj_model, config.n_substeps)
     c = config
@@ -179,6 +197,47 @@ class TurtlebotEnv(base.MjxEnv):
     self._start_xy = jnp.asarray(np.array([p[0] for p in poses]), jnp.float32)
     self._start_yaw = jnp.asarray(np.array([p[1] for p in poses]), jnp.float32)
     self._qpos0, self._quat0 = _settled_pose(mj_model)
+
+  # ------------------------------------------------------------- layouts as data
+  def layout_arrays(self) -> dict[str, Any]:
+    """This env's layout as a pytree (see the module docstring): the same structure
+    and shapes for every layout of its course built with the same `layout_pad`; stack
+    several (`jax.tree.map(np.stack, ...)`) to index one inside a compiled function."""
+    self._check_layouts_as_data()
+    return {'course': dict(self.course.arrays), 'geom_pos': self.mjx_model.geom_pos,
+            'renderer': self._renderer, 'start_xy': self._start_xy,
+            'start_yaw': self._start_yaw}
+
+  @contextlib.contextmanager
+  def use_layout(self, arrays: dict[str, Any]):
+    """Within the block, this env (and whatever reads its course, e.g. the
+    look-ahead selector) runs on `arrays` (`layout_arrays()` of an env of another
+    layout padded alike; traced values inside jit). The layouts share physics: walls
+    take no part in contact, so only the static geoms' positions change."""
+    self._check_layouts_as_data()
+    own = self.layout_arrays()
+    if jax.tree.structure(arrays) != jax.tree.structure(own) or any(
+        jnp.shape(a) != jnp.shape(b) for a, b in zip(jax.tree.leaves(arrays), jax.tree.leaves(own))):
+      raise ConfigError('use_layout needs the layout_arrays() of an env of the same course, '
+                        'config and layout_pad (shapes or renderer configuration differ)')
+    saved = (self.course.arrays, self.mjx_model, self._renderer, self._start_xy, self._start_yaw)
+    self.course.arrays = arrays['course']
+    self.mjx_model = self.mjx_model.replace(geom_pos=arrays['geom_pos'])
+    self._renderer = arrays['renderer']
+    self._start_xy, self._start_yaw = arrays['start_xy'], arrays['start_yaw']
+    try:
+      yield self
+    finally:
+      (self.course.arrays, self.mjx_model, self._renderer, self._start_xy,
+       self._start_yaw) = saved
+
+  def _check_layouts_as_data(self):
+    if not self.config.layout_pad:
+      raise ConfigError('layouts as data need an env built with layout_pad (e.g. '
+                        'arena.common_padding(course, seeds).as_tuple())')
+    if not self.layouts_as_data:
+      raise ConfigError(f'{type(self).__name__} adds scene objects placed from the layout; '
+                        'only the plain Turtlebot runs layouts as data')
 
   def lookahead_selector(self, table, distance: float):
     """A hand-crafted meta-policy that looks ahead: policy `table[region]` for the
