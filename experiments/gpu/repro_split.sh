@@ -21,6 +21,10 @@
 #              over EVAL_EPS episodes, then twice more with deterministic GPU ops
 #              (DET_RUNS= skips those)
 #              -> $OUT/shipped.tgz
+#   part layouts: the shipped meta-policy, sight switcher and single policy at N = 1 on
+#              unseen layouts SEEDS (default 1-12), LAYOUT_EPS (1000) episodes each, one
+#              compilation for all of them; stops at LAYOUTS_S (540) s keeping the
+#              layouts it finished -> $OUT/layouts.tgz
 #   part hexapod: the hexapod meta-policy over the fast and high gaits from its camera
 #              (HEX_MIN minutes), then its table over HEX_EPS episodes -> $OUT/hexapod.tgz
 source experiments/gpu/session1.sh none
@@ -176,6 +180,13 @@ case ${1:?part} in
      for k in ${DET_RUNS-1 2}; do XLA_FLAGS=--xla_gpu_deterministic_ops=true \
        ev --episodes ${DET_EPS:-1000} --seed 0 --out $D/n1_det$k; done
      tar czf $OUT/shipped.tgz -C /tmp shipped ;;
+  layouts) # see the header; layouts/ keeps each finished layout's episodes
+     D=/tmp/layouts; mkdir -p $D
+     timeout ${LAYOUTS_S:-540} python3 -m mjxnav.cli eval-table --env turtlebot-compound \
+       --meta mjxnav/assets/turtlebot/meta_n2 --single mjxnav/assets/turtlebot/single \
+       --n-steps 1 --policies learned sight single --no-video --episodes ${LAYOUT_EPS:-1000} \
+       --course-seeds ${SEEDS:-1 2 3 4 5 6 7 8 9 10 11 12} --out $D/n1 2>&1 | tail -40
+     tar czf $OUT/layouts.tgz -C /tmp layouts ;;
   perf) # the renderer's variants (and, if an earlier renderer.py was copied to
      # experiments/_baseline_renderer.py for the call, that version's in the same run),
      # the benchmark's physics/env/render sections, and (unless TRAIN=0) training at
