@@ -2,7 +2,7 @@
 
     python -m mjxnav.cli_reference > docs/CLI.md
 
-`tests/test_cli.py` fails when docs/CLI.md differs from what this prints, so the page
+`tests/test_docs.py` fails when docs/CLI.md differs from what this prints, so the page
 cannot drift from the command line.
 """
 

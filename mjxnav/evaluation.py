@@ -444,7 +444,8 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   Turtlebot courses), every layout is built at its course's standard pad
   (`arena.padding_for`, as env option `layout_pad` unless given) and one compiled
   evaluator plays them all (`hier.make_evaluator(..., layouts=True)`), the policies
-  loaded once; elsewhere a layout is the model itself and compiles its own. Writes sweep_layouts.{json,md,png}, sweep_layouts_settings.json (what
+  loaded once; elsewhere a layout is the model itself and compiles its own. Writes
+  sweep_layouts.{json,md,png}, sweep_layouts_settings.json (what
   every layout shares: policies' fingerprints, env options, N, episodes, episode
   seed; `combine_layouts` checks it) and, on Turtlebot courses, each
   layout's episode_ends_layout{seed}.png (rows hold `reached`). Where the learned
