@@ -44,17 +44,23 @@ def _parse_env_overrides(items, flag='--env-set'):
     if '=' not in item:
       raise ConfigError(f'{flag} {item!r} is not KEY=VALUE')
     k, v = item.split('=', 1)
-    for conv in (int, float):
-      try:
-        v = conv(v)
-        break
-      except ValueError:
-        continue
-    else:
-      if v.lower() in ('true', 'false'):
-        v = v.lower() == 'true'
-    out[k.strip().replace('-', '_')] = v
+    out[k.strip().replace('-', '_')] = _parse_value(v)
   return out
+
+
+def _parse_value(v: str):
+  """An --env-set value: int, float, true/false, a comma-separated tuple of those
+  (e.g. layout_pool=0,3,5), or the string itself."""
+  if ',' in v:
+    return tuple(_parse_value(p.strip()) for p in v.split(',') if p.strip())
+  for conv in (int, float):
+    try:
+      return conv(v)
+    except ValueError:
+      continue
+  if v.lower() in ('true', 'false'):
+    return v.lower() == 'true'
+  return v
 
 
 # ---------------------------------------------------------------- commands

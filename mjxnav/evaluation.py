@@ -96,10 +96,11 @@ def read_meta_spec(meta_dir: str | Path) -> dict:
 
 def _eval_env_kwargs(spec: dict, env_kwargs: dict | None) -> dict:
   """The meta-policy's env options (camera size...) unless given; episodes start at
-  the start of the course."""
+  the start of the course, on its layout (course_seed), not a training pool's."""
   if env_kwargs is not None:
     return env_kwargs
-  return {k: v for k, v in spec.get('env_kwargs', {}).items() if k != 'random_start_fraction'}
+  return {k: v for k, v in spec.get('env_kwargs', {}).items()
+          if k not in ('random_start_fraction', 'layout_pool')}
 
 
 def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,

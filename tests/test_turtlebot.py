@@ -457,3 +457,49 @@ def test_layouts_as_data_play_as_envs_built_for_them(monkeypatch, tmp_path):
       pass
   with pytest.raises(ConfigError, match='takes a layout'):
     made[0](jax.random.PRNGKey(0))
+
+
+def test_a_layout_pool_plays_each_episode_on_the_layout_it_drew():
+  """`layout_pool`: each reset draws a layout (info['layout']) and the episode is that
+  layout's, to the bit: frames (the layouts' floor textures sit in one array, at
+  offsets), rewards, ends, progress, against the layout run as data by an env of the
+  same pad (itself equal to an env built for the layout: the test above)."""
+  from mjxnav import evaluation
+  opts = dict(width=16, height=12)
+  pool = mjxnav.make('turtlebot-tiny-compound', layout_pool=(0, 3), **opts).unwrapped
+  assert isinstance(pool, turtlebot.LayoutPoolEnv) and pool.pool == (0, 3)
+  one = mjxnav.make('turtlebot-tiny-compound', layout_pad=pool.config.layout_pad, **opts).unwrapped
+  actions = jnp.array([0] * 25 + [1] * 4 + [0] * 11, jnp.int32)
+
+  def episode(env, key):
+    s0 = env.reset(key)
+
+    def body(s, a):
+      s = env.step(s, a)
+      return s, (s.obs, s.reward, s.done, s.info['progress'])
+    return (s0.obs,) + jax.lax.scan(body, s0, actions)[1]
+
+  def on_layout(key, arrays):
+    with one.use_layout(arrays):
+      return episode(one, key)
+
+  keys = jax.random.split(jax.random.PRNGKey(0), 6)
+  got, drawn = jax.jit(jax.vmap(lambda k: (episode(pool, k), pool.reset(k).info['layout'])))(keys)
+  drawn = np.asarray(drawn)
+  assert set(drawn.tolist()) == {0, 1}  # both layouts drawn
+  play = jax.jit(jax.vmap(on_layout, in_axes=(0, None)))
+  # The pool splits the reset key: the layout from one half, the episode from the other.
+  rest = jax.vmap(lambda k: jax.random.split(k)[1])(keys)
+  ends = []
+  for i, seed in enumerate(pool.pool):
+    env = mjxnav.make('turtlebot-tiny-compound', course_seed=seed,
+                      layout_pad=pool.config.layout_pad, **opts).unwrapped
+    want = play(rest, env.layout_arrays())
+    for a, b in zip(got, want):
+      np.testing.assert_array_equal(np.asarray(a)[drawn == i], np.asarray(b)[drawn == i])
+    ends.append(np.asarray(want[1]).sum(1))
+  assert not np.array_equal(ends[0], ends[1])  # the layouts' episodes differ
+  assert 'layout_pool' not in evaluation._eval_env_kwargs(
+      {'env_kwargs': {'layout_pool': (0, 3), 'width': 16}}, None)
+  with pytest.raises(ConfigError, match='distinct'):
+    mjxnav.make('turtlebot-tiny-compound', layout_pool=(3, 3))

@@ -35,7 +35,8 @@ Layouts as data (`layout_pad`): envs of one course built with the same pad (e.g.
 compiled function can run any of them: `env.layout_arrays()` gives a layout's
 (course grid and walls, wall positions in the MJX model, renderer tables, start
 poses), and `with env.use_layout(arrays):` traces the env on those instead of its own
-(`hier.make_evaluator(..., layouts=...)`).
+(`hier.make_evaluator(..., layouts=...)`). `layout_pool` (`LayoutPoolEnv`) draws one
+layout of several per episode, e.g. to train across layouts.
 """
 
 from __future__ import annotations
@@ -99,6 +100,9 @@ class TurtlebotConfig:
   # () or (grid x, grid y, walls): the course at these sizes (`arena.LayoutPadding`),
   # so that layouts padded alike share compilations (`TurtlebotEnv.use_layout`).
   layout_pad: tuple[int, ...] = ()
+  # Course seeds: each episode on one of these layouts, drawn at reset (`LayoutPoolEnv`;
+  # e.g. to train across layouts). The env's own layout is then the pool's first.
+  layout_pool: tuple[int, ...] = ()
 
   def validate(self) -> 'TurtlebotConfig':
     if self.course not in arena.COURSES:
@@ -115,6 +119,14 @@ class TurtlebotConfig:
         raise ConfigError(f'{name} must be >= 1, got {getattr(self, name)}')
     if self.course_seed < 0:
       raise ConfigError(f'course_seed must be >= 0, got {self.course_seed}')
+    if not all(isinstance(s, int) and not isinstance(s, bool)
+               for s in (*self.layout_pool, *self.layout_pad)):
+      raise ConfigError('layout_pool and layout_pad hold integers (e.g. --env-set '
+                        f'layout_pool=0,3,5), got {self.layout_pool!r}, {self.layout_pad!r}')
+    if self.layout_pool and (min(self.layout_pool) < 0 or
+                             len(set(self.layout_pool)) != len(self.layout_pool)):
+      raise ConfigError(f'layout_pool must hold distinct course seeds >= 0, got '
+                        f'{tuple(self.layout_pool)}')
     if self.layout_pad and (len(self.layout_pad) != 3 or min(self.layout_pad) < 1):
       raise ConfigError('layout_pad must be () or three positive integers (grid x, grid y, '
                         f'walls), got {tuple(self.layout_pad)}')
@@ -204,6 +216,9 @@ class TurtlebotEnv(base.MjxEnv):
     and shapes for every layout of its course built with the same `layout_pad`; stack
     several (`jax.tree.map(np.stack, ...)`) to index one inside a compiled function."""
     self._check_layouts_as_data()
+    return self._layout_arrays()
+
+  def _layout_arrays(self) -> dict[str, Any]:
     return {'course': dict(self.course.arrays), 'geom_pos': self.mjx_model.geom_pos,
             'renderer': self._renderer, 'start_xy': self._start_xy,
             'start_yaw': self._start_yaw}
@@ -215,9 +230,14 @@ class TurtlebotEnv(base.MjxEnv):
     layout padded alike; traced values inside jit). The layouts share physics: walls
     take no part in contact, so only the static geoms' positions change."""
     self._check_layouts_as_data()
-    own = self.layout_arrays()
-    if jax.tree.structure(arrays) != jax.tree.structure(own) or any(
-        jnp.shape(a) != jnp.shape(b) for a, b in zip(jax.tree.leaves(arrays), jax.tree.leaves(own))):
+    with self._swap_layout(arrays):
+      yield self
+
+  @contextlib.contextmanager
+  def _swap_layout(self, arrays: dict[str, Any], check: bool = True):
+    own = self._layout_arrays()
+    if check and (jax.tree.structure(arrays) != jax.tree.structure(own) or any(
+        jnp.shape(a) != jnp.shape(b) for a, b in zip(jax.tree.leaves(arrays), jax.tree.leaves(own)))):
       raise ConfigError('use_layout needs the layout_arrays() of an env of the same course, '
                         'config and layout_pad (shapes or renderer configuration differ)')
     saved = (self.course.arrays, self.mjx_model, self._renderer, self._start_xy, self._start_yaw)
@@ -431,7 +451,66 @@ def dark_theme_share(frame: jax.Array, rows: int) -> jax.Array:
   return jnp.mean(dark.astype(jnp.float32))
 
 
+class LayoutPoolEnv(TurtlebotEnv):
+  """The Turtlebot on a pool of layouts of its course (`config.layout_pool`): each
+  `reset` draws one uniformly (from a split of its key; `info['layout']`, int32 index
+  into the pool) and the episode's steps run on it. Every layout is built at one pad
+  (`arena.padding_for` of the pool, unless `layout_pad` is given) and the pool's tables
+  are stacked, so one compiled step serves them all. Training wrappers restart each env
+  from its first reset, so in training an env slot keeps its layout; spread the pool
+  over many envs.
+
+  The env itself (its `course`, `mj_model`; the look-ahead switcher outside a step) is
+  the pool's first layout. The stacked tables are constants of the compiled step: the
+  renderer's 2D textures are kept once per layout in one array (about 1 MB a layout on
+  the compound course) and indexed by offset, not copied per env.
+  """
+  layouts_as_data = False  # it already is a set of layouts
+
+  def __init__(self, config: TurtlebotConfig):
+    config = config.validate()
+    pool = tuple(int(s) for s in config.layout_pool)
+    if not pool:
+      raise ConfigError('LayoutPoolEnv needs a layout_pool (course seeds)')
+    pad = tuple(config.layout_pad)
+    if not pad:
+      pads = [arena.padding_for(config.course, s) for s in pool]
+      pad = (max(p.grid_shape[0] for p in pads), max(p.grid_shape[1] for p in pads),
+             max(p.n_walls for p in pads))
+    one = lambda seed: dataclasses.replace(config, course_seed=seed, layout_pad=pad, layout_pool=())
+    super().__init__(one(pool[0]))
+    tables = [self._layout_arrays()] + [TurtlebotEnv(one(s))._layout_arrays() for s in pool[1:]]
+    # 2D textures: every layout's in one array, each layout's renderer pointing at its
+    # block by offset (a gather per env of whole texture arrays would copy them per step).
+    n_texels = int(tables[0]['renderer'].texels.shape[0])
+    self._texels = jnp.concatenate([t['renderer'].texels for t in tables])
+    for i, t in enumerate(tables):
+      r = t['renderer']
+      t['renderer'] = r.replace(texels=r.texels[:0],
+                                tex_info=r.tex_info.at[..., 0].add(i * n_texels))
+    self._pool = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *tables)
+    self.config = dataclasses.replace(config, course_seed=pool[0], layout_pad=pad)
+    self.pool = pool
+
+  def _pool_layout(self, index):
+    arrays = jax.tree.map(lambda x: x[index], self._pool)
+    return {**arrays, 'renderer': arrays['renderer'].replace(texels=self._texels)}
+
+  def reset(self, rng: jax.Array) -> base.State:
+    k_layout, rng = jax.random.split(rng)
+    index = jax.random.randint(k_layout, (), 0, len(self.pool))
+    with self._swap_layout(self._pool_layout(index), check=False):
+      state = super().reset(rng)
+    return state.replace(info={**state.info, 'layout': index.astype(jnp.int32)})
+
+  def step(self, state: base.State, action: jax.Array) -> base.State:
+    with self._swap_layout(self._pool_layout(state.info['layout']), check=False):
+      return super().step(state, action)
+
+
 def make_turtlebot(**overrides) -> TurtlebotEnv:
-  """Builds a Turtlebot env; keyword arguments override `TurtlebotConfig` fields."""
+  """Builds a Turtlebot env; keyword arguments override `TurtlebotConfig` fields
+  (with a `layout_pool`, a `LayoutPoolEnv`)."""
   from mjxnav import config as config_lib
-  return TurtlebotEnv(config_lib.build(TurtlebotConfig, overrides, 'Turtlebot'))
+  config = config_lib.build(TurtlebotConfig, overrides, 'Turtlebot')
+  return LayoutPoolEnv(config) if config.layout_pool else TurtlebotEnv(config)
