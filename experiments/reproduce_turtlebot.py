@@ -91,6 +91,10 @@ def main(argv=None):
   p.add_argument('--meta-eval-from-start', action='store_true',
                  help="the meta-policy's periodic evaluations (which keep the best checkpoint) "
                       "start at the course's start, as the table's do, not at random points")
+  p.add_argument('--meta-pool', type=int, nargs='+', metavar='SEED',
+                 help='train the meta-policy on these layouts of the compound course, one '
+                      'drawn per episode (env option layout_pool; its periodic evaluations '
+                      'too), not on layout 0; the table still plays layout 0 and --heldout')
   p.add_argument('--no-single', action='store_true', help='skip the compound-trained policy')
   p.add_argument('--low-runs', nargs='+', choices=['pi1', 'pi2', 'single'],
                  help='which low-level trainings the low stage runs (default: all); lets the '
@@ -157,11 +161,12 @@ def main(argv=None):
   meta_dir = os.path.join(out, 'meta')
   if 'meta' in args.stages:
     t0 = time.perf_counter()
+    pool = {'layout_pool': tuple(args.meta_pool)} if args.meta_pool else {}
     meta = hier.build_meta_env(cfg['compound'], low_dirs, cfg['n_steps'],
-                               env_kwargs={'random_start_fraction': 0.9, **image})
+                               env_kwargs={'random_start_fraction': 0.9, **image, **pool})
     eval_kwargs = {'random_start_fraction': 0.0} if args.meta_eval_from_start else {}
     eval_meta = (hier.build_meta_env(cfg['compound'], low_dirs, cfg['n_steps'],
-                                     env_kwargs={**image, **eval_kwargs})
+                                     env_kwargs={**image, **pool, **eval_kwargs})
                  if eval_kwargs else None)
     meta.spec['eval_env_kwargs'] = eval_kwargs
     meta_eval = cfg.get('meta_eval_every', max(meta_steps // 10, cfg['meta_envs']))
