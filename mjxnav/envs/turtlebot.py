@@ -463,7 +463,9 @@ class LayoutPoolEnv(TurtlebotEnv):
   The env itself (its `course`, `mj_model`; the look-ahead switcher outside a step) is
   the pool's first layout. The stacked tables are constants of the compiled step: the
   renderer's 2D textures are kept once per layout in one array (about 1 MB a layout on
-  the compound course) and indexed by offset, not copied per env.
+  the compound course) and indexed by offset, not copied per env. The Pallas shading
+  (the GPU's default) then gets per-env tables, batched: on the CPU, interpreted, its
+  frames equal the XLA shading's (2026-12-21); not yet run on a GPU.
   """
   layouts_as_data = False  # it already is a set of layouts
 
