@@ -105,13 +105,18 @@ def check_types(cls, values: dict[str, Any], what: str) -> None:
 
 def build(cls, overrides: dict[str, Any], what: str):
   """`cls(**overrides)` for a config dataclass, with one-line ConfigErrors for unknown
-  field names (listing the valid ones) and for values of the wrong type."""
+  field names (listing the valid ones) and for values of the wrong type. A tuple field
+  takes a list (as JSON gives it back) or a single value (as `--env-set key=5` parses)."""
   fields = {f.name for f in dataclasses.fields(cls)}
   unknown = sorted(set(overrides) - fields)
   if unknown:
     raise ConfigError(f'unknown {what} option(s) {", ".join(unknown)}; '
                       f'valid keys: {", ".join(sorted(fields))}')
   check_types(cls, overrides, what)
+  hints = typing.get_type_hints(cls)
+  overrides = {k: (tuple(v) if isinstance(v, (list, tuple)) else (v,))
+               if typing.get_origin(hints.get(k)) is tuple else v
+               for k, v in overrides.items()}
   return cls(**overrides)
 
 

@@ -529,8 +529,8 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts=
   """`run(key)` -> per combo a tuple of numpy arrays (the `_PER_EPISODE` outcomes:
   (E, ...); traces: (keep_traces, T, ...)) of `episode(*combo, key_i)` over
   episodes i (`layouts`: `run(key, layout)` of `episode(*combo, key_i, layout)`,
-  the layout pytree on every device), in one jitted call with the episodes split over the devices of `mesh`
-  (default: every device; `shard_map`). Episode i gets key i of
+  the layout pytree on every device), in one jitted call with the episodes split
+  over the devices of `mesh` (default: every device; `shard_map`). Episode i gets key i of
   `split(key, num_episodes)` whatever the device count; every combo plays the same keys.
   The combos run one after another, each as one batch of its episodes, so a combo's
   outcomes are the same whichever other combos share the call (a batch of another size

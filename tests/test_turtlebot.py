@@ -393,6 +393,10 @@ def test_a_padded_course_answers_as_its_unpadded_self():
     arena.make_course('tiny-compound', 0, (pad.grid_shape[0], pad.grid_shape[1], few))
   with pytest.raises(ConfigError, match='layout_pad'):
     mjxnav.make('turtlebot-tiny-compound', layout_pad=(20, 20))
+  # As a run's JSON settings give it back: a list.
+  env = mjxnav.make('turtlebot-tiny-compound', layout_pad=list(pad.as_tuple()), obs='lidar',
+                    lidar_rays=8)
+  assert env.config.layout_pad == pad.as_tuple() and env.course.arrays['walls'].shape[0] == pad.n_walls
 
 
 def test_layouts_as_data_play_as_envs_built_for_them(monkeypatch, tmp_path):

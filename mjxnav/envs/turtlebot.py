@@ -235,7 +235,7 @@ class TurtlebotEnv(base.MjxEnv):
 
   @contextlib.contextmanager
   def _swap_layout(self, arrays: dict[str, Any], check: bool = True):
-    own = self._layout_arrays()
+    own = self._layout_arrays() if check else None
     if check and (jax.tree.structure(arrays) != jax.tree.structure(own) or any(
         jnp.shape(a) != jnp.shape(b) for a, b in zip(jax.tree.leaves(arrays), jax.tree.leaves(own)))):
       raise ConfigError('use_layout needs the layout_arrays() of an env of the same course, '
