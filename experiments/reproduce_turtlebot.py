@@ -165,9 +165,7 @@ def main(argv=None):
     meta = hier.build_meta_env(cfg['compound'], low_dirs, cfg['n_steps'],
                                env_kwargs={'random_start_fraction': 0.9, **image, **pool})
     eval_kwargs = {'random_start_fraction': 0.0} if args.meta_eval_from_start else {}
-    eval_meta = (hier.build_meta_env(cfg['compound'], low_dirs, cfg['n_steps'],
-                                     env_kwargs={**image, **pool, **eval_kwargs})
-                 if eval_kwargs else None)
+    eval_meta = hier.rebuild_meta_env(meta, eval_kwargs) if eval_kwargs else None
     meta.spec['eval_env_kwargs'] = eval_kwargs
     meta_eval = cfg.get('meta_eval_every', max(meta_steps // 10, cfg['meta_envs']))
     mcommon = [f'num_envs={cfg["meta_envs"]}', f'eval_every={meta_eval}',

@@ -235,8 +235,7 @@ def cmd_train_meta(args):
   env_kwargs = _parse_env_overrides(args.env_set)
   eval_kwargs = _parse_env_overrides(args.eval_env_set, '--eval-env-set')
   meta = hier.build_meta_env(args.env, args.low, args.n_steps, env_kwargs)
-  eval_meta = (hier.build_meta_env(args.env, args.low, args.n_steps, {**env_kwargs, **eval_kwargs})
-               if eval_kwargs else None)
+  eval_meta = hier.rebuild_meta_env(meta, eval_kwargs) if eval_kwargs else None
   meta.spec['eval_env_kwargs'] = eval_kwargs
   out = Path(args.out)
   spec_path = out / 'meta_env.json'

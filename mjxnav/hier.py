@@ -722,3 +722,27 @@ def build_meta_env(env_name: str, low: Sequence[str], n_steps: int,
   meta.spec = {'env': env_name, 'low': list(low), 'names': names, 'n_steps': int(n_steps),
                'env_kwargs': dict(env_kwargs or {})}
   return meta
+
+
+def rebuild_meta_env(meta: MetaEnv, env_kwargs: Mapping[str, Any]) -> MetaEnv:
+  """`build_meta_env`'s meta-env again with env options `env_kwargs` on top of its
+  own (e.g. an evaluation env's `random_start_fraction=0`), reusing its loaded DQN
+  policies (checkpoints are tens of MB; a policy is the same on any env of its obs
+  shape, checked) and taking named ones (gaits) from the new env."""
+  from mjxnav import envs
+  spec = meta.spec
+  kwargs = {**spec['env_kwargs'], **dict(env_kwargs)}
+  env = envs.make(spec['env'], **kwargs)
+  named = env.named_policies() if hasattr(env, 'named_policies') else {}
+  reused = [p for s, p in zip(spec['low'], meta.policies) if s not in named]
+  if reused:
+    have, want = (jax.eval_shape(e.reset, jax.random.PRNGKey(0)).obs for e in (env, meta.env))
+    if (have.shape, have.dtype, env.num_actions) != (want.shape, want.dtype, meta.env.num_actions):
+      raise ConfigError(f'env options {dict(env_kwargs)} change the observation '
+                        f'({want.shape} {want.dtype} -> {have.shape} {have.dtype}) or the '
+                        'action count, which the low-level policies were trained on')
+  policies = [named[s] if s in named else p for s, p in zip(spec['low'], meta.policies)]
+  out = MetaEnv(env, policies, meta.n_steps)
+  out.name = meta.name
+  out.spec = {**spec, 'env_kwargs': kwargs}
+  return out

@@ -795,3 +795,24 @@ def test_shipped_meta_policy_loads_and_starts_with_pi1():
   net = runner.greedy_policy(params, info).network
   q = np.asarray(jax.jit(lambda o: net.apply(params, o))(state.obs))
   assert (q.argmax(-1) == 0).all(), q
+
+
+def test_an_eval_meta_env_reuses_the_loaded_low_level_policies(monkeypatch):
+  """`rebuild_meta_env` (train-meta's --eval-env-set) builds the env with the new
+  options on top of the training ones and reuses the DQN policies already loaded (the
+  same objects, not read again from disk); options that change what the policies see
+  raise."""
+  from mjxnav import demo, runner
+  from mjxnav.errors import ConfigError
+  meta = hier.build_meta_env('turtlebot-tiny-compound', demo.shipped_policies(), 2,
+                             {'random_start_fraction': 0.5, 'course_seed': 3})
+  loads = []
+  monkeypatch.setattr(runner, 'load_policy', lambda *a, **k: loads.append(a))
+  ev = hier.rebuild_meta_env(meta, {'random_start_fraction': 0.0})
+  assert loads == []
+  assert all(a is b for a, b in zip(ev.policies, meta.policies)) and ev.n_steps == 2
+  assert ev.env.unwrapped.config.random_start_fraction == 0.0
+  assert ev.env.unwrapped.config.course_seed == 3
+  assert ev.spec == {**meta.spec, 'env_kwargs': {'random_start_fraction': 0.0, 'course_seed': 3}}
+  with pytest.raises(ConfigError, match='observation'):
+    hier.rebuild_meta_env(meta, {'width': 16, 'height': 12})
