@@ -264,6 +264,9 @@ def cmd_eval_table(args):
   _positive('--n-steps', args.n_steps)
   _positive('--episodes', args.episodes)
   _positive('--table-episodes', args.table_episodes)
+  if args.sweep_episodes is not None:
+    _positive('--sweep-episodes', args.sweep_episodes)
+  sweep_episodes = args.sweep_episodes or min(args.episodes, 512)
   for n in args.sweep_n or ():
     _positive('--sweep-n values', n)
   if args.course_seeds:  # checked before the table runs, not after
@@ -284,11 +287,11 @@ def cmd_eval_table(args):
                         policies=args.policies)
   if args.sweep_n:
     evaluation.sweep_n(args.env, low, args.meta, args.out, args.sweep_n,
-                       episodes=min(args.episodes, 512), seed=args.seed, env_kwargs=env_kwargs,
+                       episodes=sweep_episodes, seed=args.seed, env_kwargs=env_kwargs,
                        policies=args.policies)
   if args.course_seeds:
     evaluation.sweep_layouts(args.env, low, args.meta, args.out, args.course_seeds,
-                             single=args.single, episodes=min(args.episodes, 512),
+                             single=args.single, episodes=sweep_episodes,
                              seed=args.seed, env_kwargs=env_kwargs, n_steps=args.n_steps,
                              policies=args.policies)
   written = [os.path.basename(f) for f in rec['files']] + (['sweep_n.md', 'sweep_n.png'] if args.sweep_n else [])
@@ -468,6 +471,9 @@ def build_parser() -> argparse.ArgumentParser:
   s.add_argument('--episodes', type=int, default=1000, help='parallel episodes per policy')
   s.add_argument('--table-episodes', type=int, default=10, help="episodes in the paper's column")
   s.add_argument('--seed', type=int, default=0)
+  s.add_argument('--sweep-episodes', type=int, metavar='E',
+                 help='episodes per selector at each N of --sweep-n and on each layout of '
+                      '--course-seeds (default: --episodes, at most 512)')
   s.add_argument('--sweep-n', type=int, nargs='+', metavar='N', help='also sweep the meta-step length: sweep_n.md, .json and .png, '
                       'with the learned row minus each other row at each N')
   s.add_argument('--course-seeds', type=int, nargs='+', metavar='S',

@@ -816,3 +816,20 @@ def test_an_eval_meta_env_reuses_the_loaded_low_level_policies(monkeypatch):
   assert ev.spec == {**meta.spec, 'env_kwargs': {'random_start_fraction': 0.0, 'course_seed': 3}}
   with pytest.raises(ConfigError, match='observation'):
     hier.rebuild_meta_env(meta, {'width': 16, 'height': 12})
+
+
+def test_eval_table_sweeps_play_sweep_episodes(monkeypatch, tmp_path):
+  """`eval-table --sweep-episodes E` sets the episodes of the N sweep and of the layout
+  sweep; without it they play --episodes, at most 512."""
+  from mjxnav import cli, evaluation
+  calls = []
+  monkeypatch.setattr(evaluation, 'eval_table', lambda *a, **k: {'files': []})
+  for name in ('sweep_n', 'sweep_layouts'):
+    monkeypatch.setattr(evaluation, name, lambda *a, name=name, **k: calls.append((name, k['episodes'])))
+  base = ['eval-table', '--env', 'probe-obs-action', '--low', 'x', '--out', str(tmp_path),
+          '--sweep-n', '1', '2', '--course-seeds', '1', '2']
+  assert cli.main(base + ['--sweep-episodes', '3']) == 0
+  assert cli.main(base + ['--episodes', '2000']) == 0
+  assert cli.main(base + ['--episodes', '100']) == 0
+  assert calls == [('sweep_n', 3), ('sweep_layouts', 3), ('sweep_n', 512), ('sweep_layouts', 512),
+                   ('sweep_n', 100), ('sweep_layouts', 100)]

@@ -71,6 +71,8 @@ CASES = [
      r'the N sweep runs only learned, region, sight; --policies names none of them'),
     ('table-zero-episodes', 'eval-table --env probe-obs-action --low {run} --out {new} --episodes 0',
      r'--episodes must be >= 1'),
+    ('table-zero-sweep-episodes', 'eval-table --env probe-obs-action --low {run} --out {new} --sweep-episodes 0',
+     r'--sweep-episodes must be >= 1'),
     ('buffer-below-batch', 'train --env probe-constant --out {new} --set replay_size=10',
      r'replay_size \(10\) is smaller than batch_size \(512\); raise replay_size or lower batch_size'),
     ('buffer-per-env', 'train --env probe-constant --out {new} --num-envs 600 --set replay_size=600 --set batch_size=8 --set burn_in=0',

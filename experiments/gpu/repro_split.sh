@@ -196,7 +196,7 @@ case ${1:?part} in
      D=/tmp/layouts; mkdir -p $D
      timeout ${LAYOUTS_S:-540} python3 -m mjxnav.cli eval-table --env turtlebot-compound \
        --meta mjxnav/assets/turtlebot/meta_n2 --single mjxnav/assets/turtlebot/single \
-       --n-steps 1 --policies learned sight single --no-video --episodes ${LAYOUT_EPS:-1000} \
+       --n-steps 1 --policies learned sight single --no-video --episodes ${LAYOUT_EPS:-1000} --sweep-episodes ${LAYOUT_EPS:-1000} \
        --course-seeds ${SEEDS:-1 2 3 4 5 6 7 8 9 10 11 12} --out $D/n1 2>&1 | tail -40
      tar czf $OUT/layouts.tgz -C /tmp layouts ;;
   perf) # the renderer's variants (and, if an earlier renderer.py was copied to
