@@ -710,13 +710,17 @@ def load_low_level(spec: str, env, name: str | None = None) -> LowLevelPolicy:
 
 def build_meta_env(env_name: str, low: Sequence[str], n_steps: int,
                    env_kwargs: Mapping[str, Any] | None = None,
-                   names: Sequence[str] | None = None) -> MetaEnv:
+                   names: Sequence[str] | None = None,
+                   loaded: Mapping[str, LowLevelPolicy] | None = None) -> MetaEnv:
   """`MetaEnv` over the registered env `env_name` with low-level policies `low` (see
-  `load_low_level`). The result carries `name` and `spec` (for checkpoints)."""
+  `load_low_level`; a run directory in `loaded` takes that policy instead of reading
+  its checkpoint again). The result carries `name` and `spec` (for checkpoints)."""
   from mjxnav import envs
   env = envs.make(env_name, **dict(env_kwargs or {}))
   names = list(names) if names else [f'pi{i + 1}' for i in range(len(low))]
-  policies = [load_low_level(s, env, n) for s, n in zip(low, names)]
+  named = env.named_policies() if hasattr(env, 'named_policies') else {}
+  loaded = {s: p for s, p in (loaded or {}).items() if s not in named}
+  policies = [loaded[s] if s in loaded else load_low_level(s, env, n) for s, n in zip(low, names)]
   meta = MetaEnv(env, policies, n_steps)
   meta.name = f'meta:{env_name}'
   meta.spec = {'env': env_name, 'low': list(low), 'names': names, 'n_steps': int(n_steps),
@@ -729,20 +733,18 @@ def rebuild_meta_env(meta: MetaEnv, env_kwargs: Mapping[str, Any]) -> MetaEnv:
   own (e.g. an evaluation env's `random_start_fraction=0`), reusing its loaded DQN
   policies (checkpoints are tens of MB; a policy is the same on any env of its obs
   shape, checked) and taking named ones (gaits) from the new env."""
-  from mjxnav import envs
   spec = meta.spec
-  kwargs = {**spec['env_kwargs'], **dict(env_kwargs)}
-  env = envs.make(spec['env'], **kwargs)
-  named = env.named_policies() if hasattr(env, 'named_policies') else {}
-  reused = [p for s, p in zip(spec['low'], meta.policies) if s not in named]
-  if reused:
-    have, want = (jax.eval_shape(e.reset, jax.random.PRNGKey(0)).obs for e in (env, meta.env))
-    if (have.shape, have.dtype, env.num_actions) != (want.shape, want.dtype, meta.env.num_actions):
-      raise ConfigError(f'env options {dict(env_kwargs)} change the observation '
-                        f'({want.shape} {want.dtype} -> {have.shape} {have.dtype}) or the '
-                        'action count, which the low-level policies were trained on')
-  policies = [named[s] if s in named else p for s, p in zip(spec['low'], meta.policies)]
-  out = MetaEnv(env, policies, meta.n_steps)
-  out.name = meta.name
-  out.spec = {**spec, 'env_kwargs': kwargs}
+  out = build_meta_env(spec['env'], spec['low'], meta.n_steps,
+                       {**spec['env_kwargs'], **dict(env_kwargs)}, spec['names'],
+                       loaded=dict(zip(spec['low'], meta.policies)))
+  def seen(m):  # num_actions None: continuous (the hexapod's joint targets)
+    obs = jax.eval_shape(m.env.reset, jax.random.PRNGKey(0)).obs
+    return obs.shape, obs.dtype, getattr(m.env, 'num_actions', None)
+
+  # The meta-policy reads these observations too: checked whatever the low-level kind.
+  have, want = seen(out), seen(meta)
+  if have != want:
+    raise ConfigError(f'env options {dict(env_kwargs)} change the observation '
+                      f'({want[0]} {want[1]} -> {have[0]} {have[1]}) or the '
+                      'action count, which the policies were trained on')
   return out

@@ -816,6 +816,12 @@ def test_an_eval_meta_env_reuses_the_loaded_low_level_policies(monkeypatch):
   assert ev.spec == {**meta.spec, 'env_kwargs': {'random_start_fraction': 0.0, 'course_seed': 3}}
   with pytest.raises(ConfigError, match='observation'):
     hier.rebuild_meta_env(meta, {'width': 16, 'height': 12})
+  # Named policies (the hexapod's gaits, no checkpoint) rebuild with the env: the same
+  # gaits on the new options.
+  gaits = hier.build_meta_env('hexapod-terrain', ['fast', 'high'], 10)
+  ev = hier.rebuild_meta_env(gaits, {'reset_noise': 0.0})
+  assert [p.name for p in ev.policies] == ['fast', 'high'] and ev.policies == gaits.policies
+  assert ev.env.unwrapped.config.reset_noise == 0.0 != gaits.env.unwrapped.config.reset_noise
 
 
 def test_eval_table_sweeps_play_sweep_episodes(monkeypatch, tmp_path):
