@@ -24,7 +24,7 @@ def main(sizes):
     t = time.perf_counter()
     env = mjxnav.make('turtlebot-compound', layout_pool=tuple(range(100, 100 + n))).unwrapped
     t_build = time.perf_counter() - t
-    nbytes = sum(x.nbytes for x in jax.tree.leaves(env._pool)) + env._texels.nbytes
+    nbytes = env.table_bytes
     keys = jax.random.split(jax.random.PRNGKey(0), NUM_ENVS)
 
     def rollout(keys):

@@ -494,7 +494,7 @@ def test_a_layout_pool_plays_each_episode_on_the_layout_it_drew():
   play = jax.jit(jax.vmap(on_layout, in_axes=(0, None)))
   # The pool splits the reset key: the layout from one half, the episode from the other.
   rest = jax.vmap(lambda k: jax.random.split(k)[1])(keys)
-  ends = []
+  ends, nbytes = [], 0
   for i, seed in enumerate(pool.pool):
     env = mjxnav.make('turtlebot-tiny-compound', course_seed=seed,
                       layout_pad=pool.config.layout_pad, **opts).unwrapped
@@ -502,6 +502,9 @@ def test_a_layout_pool_plays_each_episode_on_the_layout_it_drew():
     for a, b in zip(got, want):
       np.testing.assert_array_equal(np.asarray(a)[drawn == i], np.asarray(b)[drawn == i])
     ends.append(np.asarray(want[1]).sum(1))
+    nbytes += sum(x.nbytes for x in jax.tree.leaves(env.layout_arrays()))
+  # Every layout's tables once, textures included: nothing copied per layout or env.
+  assert pool.table_bytes == nbytes
   assert not np.array_equal(ends[0], ends[1])  # the layouts' episodes differ
   assert 'layout_pool' not in evaluation._eval_env_kwargs(
       {'env_kwargs': {'layout_pool': (0, 3), 'width': 16}}, None)

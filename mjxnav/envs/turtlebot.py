@@ -494,6 +494,12 @@ class LayoutPoolEnv(TurtlebotEnv):
     self.config = dataclasses.replace(config, course_seed=pool[0], layout_pad=pad)
     self.pool = pool
 
+  @property
+  def table_bytes(self) -> int:
+    """Bytes of the pool's stacked tables (the compiled step's constants): every
+    layout's arrays once, textures included (docs/PERFORMANCE.md, layout pools)."""
+    return sum(int(x.nbytes) for x in jax.tree.leaves(self._pool)) + int(self._texels.nbytes)
+
   def _pool_layout(self, index):
     arrays = jax.tree.map(lambda x: x[index], self._pool)
     return {**arrays, 'renderer': arrays['renderer'].replace(texels=self._texels)}
