@@ -24,9 +24,8 @@ def _add_env(p, default=None, required=True):
                  help='environment name (see `mjxnav envs`)')
 
 
-def _env_options(p):
-  p.add_argument('--env-set', metavar='KEY=VALUE', action='append', default=[],
-                 help='override an env config field (repeatable), e.g. --env-set course_seed=3')
+def _env_options(p, help='override an env config field (repeatable), e.g. --env-set course_seed=3'):
+  p.add_argument('--env-set', metavar='KEY=VALUE', action='append', default=[], help=help)
 
 
 def _eval_env_option(p):
@@ -463,7 +462,9 @@ def build_parser() -> argparse.ArgumentParser:
                                  'episodes.npz, sweep_n/, layouts/) is read back, not '
                                  'evaluated again.')
   _add_env(s)
-  _env_options(s)
+  _env_options(s, help="override an env config field (repeatable), on top of the --meta "
+                       "run's training options (less its random starts and layout pool), "
+                       'e.g. --env-set course_seed=3')
   s.add_argument('--meta', help='train-meta run directory (the learned meta-policy)')
   s.add_argument('--low', nargs='+', help='low-level policies (default: those of --meta)')
   s.add_argument('--single', help='a low-level policy trained directly on the compound course')

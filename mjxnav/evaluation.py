@@ -95,12 +95,12 @@ def read_meta_spec(meta_dir: str | Path) -> dict:
 
 
 def _eval_env_kwargs(spec: dict, env_kwargs: dict | None) -> dict:
-  """The meta-policy's env options (camera size...) unless given; episodes start at
-  the start of the course, on its layout (course_seed), not a training pool's."""
-  if env_kwargs is not None:
-    return env_kwargs
-  return {k: v for k, v in spec.get('env_kwargs', {}).items()
-          if k not in ('random_start_fraction', 'layout_pool')}
+  """The meta-policy's env options (camera size, reward, episode length...) with
+  `env_kwargs` (`--env-set`) on top; episodes start at the start of the course, on
+  its layout (course_seed), not a training pool's, unless `env_kwargs` say so."""
+  trained = {k: v for k, v in spec.get('env_kwargs', {}).items()
+             if k not in ('random_start_fraction', 'layout_pool')}
+  return {**trained, **(env_kwargs or {})}
 
 
 def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
@@ -132,7 +132,9 @@ def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
     runner.check_compatible({**info, 'num_actions': meta.num_actions}, meta)
     policy = runner.greedy_policy(params, info)
     selectors[LEARNED] = hier.greedy_selector(lambda p, o: policy.network.apply(p, o), params)
-  if hasattr(meta.env, 'handcrafted_selector'):
+  if len(low) < 2:
+    pass  # a switcher hands each region its own policy: with one there is no switching
+  elif hasattr(meta.env, 'handcrafted_selector'):
     selectors[HANDCRAFTED] = meta.env.handcrafted_selector(low)
   else:
     table = list(table or range(len(low)))
@@ -189,6 +191,9 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   env_kwargs = _eval_env_kwargs(spec, env_kwargs)
   if meta_dir and n_steps != spec['n_steps']:
     print(f'note: the meta-policy was trained with N={spec["n_steps"]}, evaluated at N={n_steps}')
+  if len(low) < 2:
+    print(f'note: one low-level policy ({", ".join(low) or "none"}): the table has no '
+          'hand-crafted rows (they switch between two)')
   meta, selectors, names = build(env_name, low, n_steps, meta_dir, single, env_kwargs,
                                  policies=policies)
   out = Path(out_dir)
@@ -234,7 +239,8 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
     files.append(write_episode_ends(course, results, names, out / 'episode_ends.png'))
   if video and LEARNED in selectors:
     files.append(write_episode_video(env_name, low, n_steps, meta_dir, out / 'episode.mp4',
-                                     env_kwargs=env_kwargs, seed=seed))
+                                     env_kwargs=env_kwargs, seed=seed, episodes=episodes,
+                                     max_meta_steps=max_meta_steps))
   record['files'] = [str(f) for f in files if f is not None]  # what was written, in order
   print(header + table)
   return record
@@ -315,11 +321,13 @@ def _lidar_video_info(env) -> tuple[str, ...]:
 
 
 def write_episode_video(env_name, low, n_steps, meta_dir, path, env_kwargs=None, seed=0,
-                        every: int = 2):
+                        every: int = 2, episodes: int = 1, max_meta_steps: int | None = None):
   """One episode of the learned meta-policy: top-down view with the active policy
   annotated, and beside it the camera image or, for a LIDAR env, the scan (a polar
   plot, and its returns drawn on the map; moving obstacles where they are). MP4 (or
-  GIF without ffmpeg)."""
+  GIF without ffmpeg). It is the first of the table's `episodes` episodes from `seed`
+  (its keys, as `hier.make_evaluator` gives them; alone, not in a batch, its physics
+  may round apart late in the episode), of at most `max_meta_steps` meta-steps."""
   from mjxnav import envs
   probe = envs.make(env_name, **dict(env_kwargs or {}))
   lidar = getattr(getattr(probe, 'config', None), 'obs', None) == 'lidar'
@@ -328,16 +336,18 @@ def write_episode_video(env_name, low, n_steps, meta_dir, path, env_kwargs=None,
   meta, selectors, names = build(env_name, low, n_steps, meta_dir, None, env_kwargs,
                                  trace_obs=True, trace_info=trace_info)
   select = selectors[LEARNED]
-  steps = meta.episode_length
+  steps = int(max_meta_steps or meta.episode_length)
 
   @jax.jit
   def rollout(key):
-    state = meta.reset(key)
+    k_reset, k_run = jax.random.split(key)
+    state = meta.reset(k_reset)
 
     def body(carry, k):
       state, done = carry
-      a = select(state.obs, state.info, k)
-      nxt = meta.step(state.replace(info={**state.info, 'rng': k}), a)
+      k_sel, k_step = jax.random.split(k)
+      a = select(state.obs, state.info, k_sel)
+      nxt = meta.step(state.replace(info={**state.info, 'rng': k_step}), a)
       tr = nxt.info['trace']
       alive = (1.0 - done) * tr['alive']
       out = (tr['xy'], tr['obs'], alive, jnp.broadcast_to(a, alive.shape), tr.get('info', {}))
@@ -345,11 +355,12 @@ def write_episode_video(env_name, low, n_steps, meta_dir, path, env_kwargs=None,
       return (state2, jnp.maximum(done, nxt.done)), out
 
     _, (xy, obs, alive, active, info) = jax.lax.scan(
-        body, (state, jnp.zeros(())), jax.random.split(key, steps))
+        body, (state, jnp.zeros(())), jax.random.split(k_run, steps))
     f = lambda x: x.reshape((-1,) + x.shape[2:])
     return f(xy), f(obs), f(alive), f(active), jax.tree.map(f, info)
 
-  xy, obs, alive, active, info = jax.device_get(rollout(jax.random.PRNGKey(seed)))
+  first = jax.random.split(jax.random.PRNGKey(seed), episodes)[0]
+  xy, obs, alive, active, info = jax.device_get(rollout(first))
   keep = np.nonzero(alive > 0)[0]
   if lidar:
     return _lidar_video(meta.env, xy, obs, active, info, keep, every, names, path)
@@ -470,9 +481,10 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   fingerprints = _fingerprints(low, meta_dir, single)  # once: checkpoints are tens of MB
-  # What every layout's episodes share, for `combine_layouts` to check runs against.
-  (out / _SWEEP_SETTINGS).write_text(json.dumps(_sweep_settings(
-      env_name, fingerprints, base_kwargs, n_steps, episodes, seed, policies), indent=1))
+  # What every layout's episodes share, for `combine_layouts` to check runs against;
+  # written with the rows (below), so an earlier sweep's rows never sit beside it.
+  settings = json.dumps(_sweep_settings(
+      env_name, fingerprints, base_kwargs, n_steps, episodes, seed, policies), indent=1)
   data_course = _layout_course(env_name, base_kwargs)
   evaluators = {}  # layout_pad -> an evaluator taking layouts as data
   for cs in course_seeds:
@@ -516,6 +528,7 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
     print(f'layout {cs}: ' + ', '.join(
         f'{name} {100 * r.success.mean():.1f}% / {r.returns.mean():.1f}' for name, r in res.items()))
     # A layout takes minutes on a CPU: what is done is on disk before the next starts.
+    (out / _SWEEP_SETTINGS).write_text(settings)
     pooled = _write_layouts(out, rows, by_layout, course_seeds[:len(by_layout)],
                             env_name, episodes)
   return {'rows': rows, 'paired_pooled': pooled}
@@ -533,14 +546,19 @@ def _layout_course(env_name: str, env_kwargs: dict) -> str | None:
 
 def _fingerprint(spec: str | None):
   """What identifies a policy for `_results_key`: its name, or a digest of a run
-  directory's checkpoints and settings files (a retrained run differs; the same run
-  copied or cloned elsewhere does not)."""
+  directory's checkpoints and settings files, or of every file of a checkpoint
+  directory given itself (a retrained run differs; the same run copied or cloned
+  elsewhere does not)."""
   if spec is None:
     return None
   path = Path(hier.resolve_run_dir(spec))
   if not path.is_dir():
     return spec
-  files = sorted([*path.glob('*.json'), *(f for f in (path / 'checkpoints').rglob('*') if f.is_file())])
+  if (path / 'checkpoints').is_dir():  # a run directory
+    files = [*path.glob('*.json'), *(path / 'checkpoints').rglob('*')]
+  else:  # its checkpoints/, checkpoints/best or checkpoints/last (`runner.load_policy`)
+    files = list(path.rglob('*'))
+  files = sorted(f for f in files if f.is_file())
   digest = hashlib.sha256()
   for f in files:
     digest.update(str(f.relative_to(path)).encode() + b'\0')

@@ -473,15 +473,19 @@ def make_n_sweep(meta_env: MetaEnv, selectors: Mapping[str, Selector], n_values:
 
     def body(carry, tk):
       t, k = tk
-      inner, pstates, active, left, done, ret, length, coll, succ, last = carry
+      inner, pstates, active, done, ret, length, coll, succ, last = carry
       k_sel, k_step = jax.random.split(k)
       done = jnp.maximum(done, (t >= limit).astype(jnp.float32))  # the time limit
-      # Lazy meta-envs leave obs stale between meta-steps; a pick needs a fresh one.
-      obs = env.observation(inner) if meta_env.lazy_obs else inner.obs
-      pick = left <= 0
-      chosen = jax.lax.switch(which, branches, obs, inner.info, k_sel)
-      active = jnp.clip(jnp.where(pick, chosen, active), 0, meta_env.num_actions - 1)
-      left = jnp.where(pick, n, left) - 1
+
+      def choose(inner):
+        # Lazy meta-envs leave obs stale between meta-steps; a pick needs a fresh one.
+        obs = env.observation(inner) if meta_env.lazy_obs else inner.obs
+        chosen = jax.lax.switch(which, branches, obs, inner.info, k_sel)
+        return jnp.clip(chosen, 0, meta_env.num_actions - 1)
+
+      # t and N are the same for every episode of the batch, so this stays a branch
+      # under vmap: the frame and the selector's network run only at picks.
+      active = jax.lax.cond(t % n == 0, choose, lambda inner: active, inner)
       inner2, pstates2, done2, reward, alive = meta_env.low_step(active, inner, pstates, done, k_step)
       ret = ret + reward
       length = length + alive
@@ -489,15 +493,15 @@ def make_n_sweep(meta_env: MetaEnv, selectors: Mapping[str, Selector], n_values:
       succ = jnp.maximum(succ, alive * inner2.info['success'])
       rec = (inner2.info['xy'], jnp.where(alive > 0, active, -1), inner.info['region'])
       last = jnp.where(alive > 0, active, last)
-      return (inner2, pstates2, active, left, done2, ret, length, coll, succ, last), rec
+      return (inner2, pstates2, active, done2, ret, length, coll, succ, last), rec
 
     zero = jnp.zeros((), jnp.float32)
     zi = jnp.zeros((), jnp.int32)
-    carry0 = (state.pipeline_state, state.info['pstates'], zi, zi, zero, zero, zero, zero, zero,
+    carry0 = (state.pipeline_state, state.info['pstates'], zi, zero, zero, zero, zero, zero,
               jnp.int32(-1))
     carry, (xy, active, region) = jax.lax.scan(
         body, carry0, (jnp.arange(steps), jax.random.split(k_run, steps)))
-    ret, length, coll, succ, last = carry[5:]
+    ret, length, coll, succ, last = carry[4:]
     return ret, succ, length, coll, *_episode_end(carry[0]), last, xy, active, region
 
   combos = [(j, n, lim) for n, lim in zip(n_values, limits) for j in range(len(names))]
@@ -569,8 +573,9 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts=
     keys = jax.random.split(key, num_episodes)
     pad = jnp.zeros((padded - num_episodes,) + keys.shape[1:], keys.dtype)
     out = sharded(jnp.concatenate([keys, pad]), *layout)
+    # Traces: no padding episode among them when keep_traces > num_episodes.
     return [tuple(x[:num_episodes] for x in v[:_PER_EPISODE])
-            + tuple(x[:keep_traces] for x in v[_PER_EPISODE:]) for v in out]
+            + tuple(x[:min(keep_traces, num_episodes)] for x in v[_PER_EPISODE:]) for v in out]
 
   def run(key, *layout):
     return [tuple(np.asarray(x) for x in v) for v in jax.device_get(jitted(key, *layout))]

@@ -565,6 +565,28 @@ def test_a_cached_layout_is_keyed_by_checkpoint_contents_not_paths(tmp_path):
   (copy / 'meta_env.json').write_text('{"n_steps": 3}')  # settings are part of the policy
   assert evaluation._fingerprint(str(copy)) != before
   assert evaluation._fingerprint('pi1') == 'pi1' and evaluation._fingerprint(None) is None
+  # A checkpoint directory given itself (`load_policy` takes RUN/checkpoints/best):
+  # keyed by its files too, not by an empty digest shared by every such directory.
+  best = lambda d: evaluation._fingerprint(str(d / 'checkpoints' / 'best'))
+  (tmp_path / 'empty').mkdir()
+  assert best(run) != best(copy) and best(run) != evaluation._fingerprint(str(tmp_path / 'empty'))
+  weights.write_bytes((copy / 'checkpoints' / 'best' / '7' / 'params').read_bytes())
+  assert best(run) == best(copy)
+
+
+def test_eval_env_options_are_the_meta_policys_with_env_set_on_top():
+  """The table plays the meta-policy's training env options (reward, camera...) with
+  --env-set's on top; from the course's start (no random starts) on its layout (no
+  training pool), unless --env-set says otherwise."""
+  from mjxnav import evaluation
+  spec = {'env_kwargs': {'width': 16, 'episode_length': 300, 'random_start_fraction': 0.9,
+                         'layout_pool': [0, 3]}}
+  assert evaluation._eval_env_kwargs(spec, None) == {'width': 16, 'episode_length': 300}
+  assert evaluation._eval_env_kwargs(spec, {'course_seed': 3, 'width': 32}) == {
+      'width': 32, 'episode_length': 300, 'course_seed': 3}
+  assert evaluation._eval_env_kwargs(spec, {'random_start_fraction': 0.5})[
+      'random_start_fraction'] == 0.5
+  assert evaluation._eval_env_kwargs({}, {'course_seed': 3}) == {'course_seed': 3}
 
 
 def test_a_subset_of_the_table_plays_the_same_episodes():
@@ -822,6 +844,15 @@ def test_an_eval_meta_env_reuses_the_loaded_low_level_policies(monkeypatch):
   ev = hier.rebuild_meta_env(gaits, {'reset_noise': 0.0})
   assert [p.name for p in ev.policies] == ['fast', 'high'] and ev.policies == gaits.policies
   assert ev.env.unwrapped.config.reset_noise == 0.0 != gaits.env.unwrapped.config.reset_noise
+
+
+def test_a_table_of_one_low_level_policy_has_no_switcher_rows():
+  """With one low-level policy there is nothing to hand a region over to: the table
+  is that policy alone (the sight switcher read table[1] and raised IndexError)."""
+  from mjxnav import demo, evaluation
+  meta, selectors, names = evaluation.build('turtlebot-tiny-compound', demo.shipped_policies()[:1], 2, None)
+  assert list(selectors) == ['pi1 alone'] and names == ['pi1']
+  assert meta.env.unwrapped.config.obs == 'rgb'  # the sight switcher's case
 
 
 def test_eval_table_sweeps_play_sweep_episodes(monkeypatch, tmp_path):

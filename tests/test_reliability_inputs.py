@@ -66,7 +66,7 @@ CASES = [
     ('eval-zero-episodes', 'eval --env probe-obs-action --policy {run} --episodes 0',
      r'num_episodes must be >= 1'),
     ('table-unknown-policy', 'eval-table --env probe-obs-action --low {run} --out {new} --policies learned',
-     r'unknown policies learned; this table has: region, pi1'),
+     r'unknown policies learned; this table has: pi1$'),
     ('table-sweep-no-policy', 'eval-table --env probe-obs-action --low {run} --out {new} --sweep-n 2 --policies pi1',
      r'the N sweep runs only learned, region, sight; --policies names none of them'),
     ('table-zero-episodes', 'eval-table --env probe-obs-action --low {run} --out {new} --episodes 0',

@@ -359,6 +359,13 @@ def _worker_devices(out: Path):
       for f in ('returns', 'success', 'length', 'trace_active'):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f'N={n_steps} {name}.{f}')
   assert len(set(nsweeps[0][4]['random'].returns.tolist())) > 1
+  # More traces asked for than there are episodes, 3 episodes over 2 devices (one
+  # padding slot): the traces are the 3 episodes', none of the padding's.
+  few = [hier.make_evaluator(meta, selectors, num_episodes=3, keep_traces=4,
+                             mesh=distributed.make_mesh(n))(jax.random.PRNGKey(4)) for n in (1, 2)]
+  for name in selectors:
+    assert few[1][name].trace_xy.shape[0] == 3, name
+    np.testing.assert_array_equal(few[1][name].trace_xy, few[0][name].trace_xy, err_msg=name)
   return {'q': {str(n): r['q'].tolist() for n, r in runs.items()}}
 
 
