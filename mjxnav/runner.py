@@ -299,7 +299,7 @@ def train(env, config: dqn.DQNConfig | None = None,
     `TrainResult` (the final `TrainState`, counters, last and best eval).
   Raises:
     ConfigError: bad config or overrides, an env that does not fit, or a resume with
-      changed shape-defining fields.
+      changed shape-defining fields or env options (`env_kwargs`, `eval_env_kwargs`).
     CheckpointError: resuming from a checkpoint of another env, or one unreadable.
   """
   out = Path(out_dir)
@@ -342,9 +342,23 @@ def train(env, config: dqn.DQNConfig | None = None,
     if meta.get('env_name') != env_name:
       raise CheckpointError(f'{last_dir} was trained on env {meta.get("env_name")!r}, '
                             f'not {env_name!r}')
+    # Other env options would resume it as another run, with nothing to tell.
+    for k, flag in (('env_kwargs', '--env-set'), ('eval_env_kwargs', '--eval-env-set')):
+      was, now = _jsonable(meta.get(k) or {}), _jsonable(env_meta.get(k) or {})
+      if was != now:
+        raise ConfigError(f'{out} was trained with env options {was or "(none)"} ({k}); '
+                          f'resume with the same ({flag}), not {now or "(none)"}, or '
+                          'choose another out_dir')
     resume_count = int(meta.get('resume_count', 0)) + 1
-    fresh = trainer.init(jax.random.fold_in(key, resume_count))
     fields = _STATE_FIELDS + (_REPLAY_FIELDS if meta['replay_saved'] else ())
+    if meta['replay_saved']:
+      # Every field comes from the checkpoint: its shapes and shardings suffice as
+      # targets, without a fresh buffer on the device beside the restored one.
+      shapes = jax.eval_shape(trainer.init, jax.random.fold_in(key, resume_count))
+      fresh = jax.tree.map(lambda x, sh: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sh),
+                           shapes, trainer.state_sharding)
+    else:
+      fresh = trainer.init(jax.random.fold_in(key, resume_count))
     abstract = _abstract({f: getattr(fresh, f) for f in fields})
     try:
       restored = last_mngr.restore(
@@ -379,7 +393,10 @@ def train(env, config: dqn.DQNConfig | None = None,
   writer, jsonl = _NullWriter(), _NullWriter()
   if primary:
     from tensorboardX import SummaryWriter
-    writer = SummaryWriter(str(out / 'tb'), purge_step=restored_step if resume else None)
+    # Events after the restored step go, as metrics.jsonl keeps its lines up to it (a
+    # new run in a used out_dir: all of them, as metrics.jsonl is emptied).
+    writer = SummaryWriter(str(out / 'tb'),
+                           purge_step=restored_step + 1 if resume and has_ckpt else 0)
     jsonl = open(out / 'metrics.jsonl', 'a')
   from tqdm.auto import tqdm
   bar = tqdm(total=cfg.total_steps, initial=min(restored_step, cfg.total_steps),
@@ -534,6 +551,8 @@ def load_policy(path: str | os.PathLike, which: str = 'best') -> tuple[Any, dict
   Raises:
     CheckpointError: `path` is missing, holds no finished checkpoint, or is corrupt.
   """
+  if which not in ('best', 'last'):
+    raise ConfigError(f"which must be 'best' or 'last', got {which!r}")
   path = Path(path)
   if not path.exists():
     raise CheckpointError(f'no checkpoint directory {path}')

@@ -5,6 +5,7 @@ stdout/stderr captured at the file-descriptor level); a few also run as real
 subprocesses.
 """
 
+import json
 import re
 import shutil
 
@@ -291,3 +292,10 @@ def test_a_meta_run_aborted_in_training_keeps_its_spec(dirs, tmp_path, monkeypat
   _check_one_line('train-meta', capfd.readouterr().err,
                   r'was trained with --low .* --n-steps 3; resume with the same')
   assert evaluation.read_meta_spec(out)['n_steps'] == 3
+  # ... and so is one with other env options than the spec's (here, none given).
+  spec_path = out / 'meta_env.json'
+  spec_path.write_text(json.dumps({**spec, 'env_kwargs': {'duration': [2, 1]}}))
+  assert cli.main(argv + ['--resume']) == 2
+  _check_one_line('train-meta', capfd.readouterr().err,
+                  r"was trained with env options \{'duration': \[2, 1\]\} \(--env-set\); "
+                  r'resume with the same, not \(none\)$')

@@ -70,6 +70,27 @@ def test_resume_is_bit_identical_with_saved_replay(straight, tmp_path):
   assert b.env_steps == 3200
   assert _equal_trees(a.state, b.state)  # params, target, optimizer, buffer, envs, key
   assert [_strip(r) for r in _lines(out_a)] == [_strip(r) for r in _lines(tmp_path)]
+  # TensorBoard drops an older file's events from a session start's step on: the new
+  # run's from 0 (a used out_dir's old curves go), the resumed run's from the step
+  # after the restored one (whose point, like its metrics.jsonl line, stays).
+  assert _tb_session_starts(tmp_path / 'tb') == [0, 1601]
+
+
+def _tb_session_starts(tb_dir):
+  """The steps of the SessionLog.START events of `tb_dir`'s event files, in file order
+  (TFRecord: length u64, crc u32, data, crc u32)."""
+  import struct
+  from tensorboardX.proto import event_pb2
+  starts = []
+  for f in sorted(tb_dir.iterdir()):
+    data, i = f.read_bytes(), 0
+    while i < len(data):
+      (n,) = struct.unpack('<Q', data[i:i + 8])
+      ev = event_pb2.Event.FromString(data[i + 12:i + 12 + n])
+      i += 12 + n + 4
+      if ev.HasField('session_log') and ev.session_log.status == event_pb2.SessionLog.START:
+        starts.append(ev.step)
+  return starts
 
 
 def test_signal_finishes_the_chunk_saves_and_resume_continues(tmp_path):
@@ -205,7 +226,7 @@ def test_eval_env_kwargs_are_recorded_and_checked(tmp_path, monkeypatch):
   from mjxnav import dqn
   make_train, seen = dqn.make_train, {}
   def spy(env, cfg, mesh=None, eval_env=None):
-    seen['eval_duration'] = eval_env.duration
+    seen['eval_duration'] = getattr(eval_env, 'duration', None)
     return make_train(env, cfg, mesh, eval_env=eval_env)
   monkeypatch.setattr(dqn, 'make_train', spy)
   with pytest.raises(ConfigError, match='not both'):
@@ -221,6 +242,15 @@ def test_eval_env_kwargs_are_recorded_and_checked(tmp_path, monkeypatch):
   _, meta = runner.load_policy(tmp_path / 'c')
   assert meta['env_kwargs'] == {'duration': [3, 1]}
   assert meta['eval_env_kwargs'] == {'duration': [2, 1]}
+  # Resumed with other env options it would be another run: refused, before any step.
+  for kw in ({'env_kwargs': {'duration': (2, 1)}, 'eval_env_kwargs': {'duration': (2, 1)}},
+             {'env_kwargs': {'duration': (3, 1)}},
+             {'env_kwargs': {'duration': (3, 1)}, 'eval_env_kwargs': {'duration': (1, 1)}}):
+    with pytest.raises(ConfigError, match='trained with env options'):
+      runner.train('probe-discount', out_dir=tmp_path / 'c', resume=True, progress=False,
+                   overrides=OV + ['total_steps=1600'], **kw)
+  with pytest.raises(ConfigError, match="'best' or 'last'"):
+    runner.load_policy(tmp_path / 'c', which='lst')
 
 
 def test_several_seeds_run_and_load_the_best_seed(tmp_path):
