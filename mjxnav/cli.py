@@ -276,6 +276,11 @@ def cmd_eval_table(args):
     _positive('--sweep-n values', n)
   if args.course_seeds:  # checked before the table runs, not after
     evaluation.check_course_seeds(args.course_seeds, '--course-seeds')
+    if not envs.spec(args.env).layouts_as_data:
+      # Does the env have layouts at all? (The hexapod's course has none.) Its config
+      # says so before any model is built; the Turtlebot's layouts are data.
+      envs.make(args.env, **{**_parse_env_overrides(args.env_set),
+                             'course_seed': args.course_seeds[0]})
   if args.sweep_n:
     evaluation.check_sweep_policies(args.policies)
   low = args.low

@@ -72,6 +72,8 @@ CASES = [
      r'the N sweep runs only learned, region, sight; --policies names none of them'),
     ('table-zero-episodes', 'eval-table --env probe-obs-action --low {run} --out {new} --episodes 0',
      r'--episodes must be >= 1'),
+    ('table-layouts-of-no-layouts', 'eval-table --env hexapod-terrain --low fast high --out {new} --course-seeds 1',
+     r'unknown hexapod option\(s\) course_seed'),
     ('table-zero-sweep-episodes', 'eval-table --env probe-obs-action --low {run} --out {new} --sweep-episodes 0',
      r'--sweep-episodes must be >= 1'),
     ('buffer-below-batch', 'train --env probe-constant --out {new} --set replay_size=10',
