@@ -863,7 +863,7 @@ def test_eval_table_sweeps_play_sweep_episodes(monkeypatch, tmp_path):
   monkeypatch.setattr(evaluation, 'eval_table', lambda *a, **k: {'files': []})
   for name in ('sweep_n', 'sweep_layouts'):
     monkeypatch.setattr(evaluation, name, lambda *a, name=name, **k: calls.append((name, k['episodes'])))
-  base = ['eval-table', '--env', 'probe-obs-action', '--low', 'x', '--out', str(tmp_path),
+  base = ['eval-table', '--env', 'turtlebot-tiny-compound', '--low', 'x', '--out', str(tmp_path),
           '--sweep-n', '1', '2', '--course-seeds', '1', '2']
   assert cli.main(base + ['--sweep-episodes', '3']) == 0
   assert cli.main(base + ['--episodes', '2000']) == 0
