@@ -244,12 +244,7 @@ def cmd_train_meta(args):
       from mjxnav.errors import ConfigError
       raise ConfigError(f'{out} was trained with --low {" ".join(saved["low"])} '
                         f'--n-steps {saved["n_steps"]}; resume with the same')
-    for k, flag in (('env_kwargs', '--env-set'), ('eval_env_kwargs', '--eval-env-set')):
-      was, now = (json.loads(json.dumps(x or {})) for x in (saved.get(k), meta.spec.get(k)))
-      if was != now:
-        from mjxnav.errors import ConfigError
-        raise ConfigError(f'{out} was trained with env options {was or "(none)"} ({flag}); '
-                          f'resume with the same, not {now or "(none)"}')
+    runner.check_same_env_options(out, saved, meta.spec)
   overrides = [f'discount_mode={args.discount}'] + _train_overrides(args)
   # Also written first, so that a run killed mid-way (SIGKILL, a second Ctrl-C) can
   # still be evaluated and resumed; an existing one stays until training succeeds.

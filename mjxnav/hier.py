@@ -742,6 +742,7 @@ def rebuild_meta_env(meta: MetaEnv, env_kwargs: Mapping[str, Any]) -> MetaEnv:
   out = build_meta_env(spec['env'], spec['low'], meta.n_steps,
                        {**spec['env_kwargs'], **dict(env_kwargs)}, spec['names'],
                        loaded=dict(zip(spec['low'], meta.policies)))
+
   def seen(m):  # num_actions None: continuous (the hexapod's joint targets)
     obs = jax.eval_shape(m.env.reset, jax.random.PRNGKey(0)).obs
     return obs.shape, obs.dtype, getattr(m.env, 'num_actions', None)

@@ -222,6 +222,17 @@ class _StopFlag:
     return False
 
 
+def check_same_env_options(out, saved: dict, now: dict) -> None:
+  """Raises ConfigError unless `now`'s 'env_kwargs' and 'eval_env_kwargs' are
+  `saved`'s (a checkpoint's meta, a train-meta spec): with other env options a resume
+  would go on as another run, with nothing to tell."""
+  for k, flag in (('env_kwargs', '--env-set'), ('eval_env_kwargs', '--eval-env-set')):
+    was, got = _jsonable(saved.get(k) or {}), _jsonable(now.get(k) or {})
+    if was != got:
+      raise ConfigError(f'{out} was trained with env options {was or "(none)"} ({flag}); '
+                        f'resume with the same, not {got or "(none)"}')
+
+
 def _make_env(env, env_kwargs):
   if isinstance(env, str):
     from mjxnav import envs
@@ -342,13 +353,7 @@ def train(env, config: dqn.DQNConfig | None = None,
     if meta.get('env_name') != env_name:
       raise CheckpointError(f'{last_dir} was trained on env {meta.get("env_name")!r}, '
                             f'not {env_name!r}')
-    # Other env options would resume it as another run, with nothing to tell.
-    for k, flag in (('env_kwargs', '--env-set'), ('eval_env_kwargs', '--eval-env-set')):
-      was, now = _jsonable(meta.get(k) or {}), _jsonable(env_meta.get(k) or {})
-      if was != now:
-        raise ConfigError(f'{out} was trained with env options {was or "(none)"} ({k}); '
-                          f'resume with the same ({flag}), not {now or "(none)"}, or '
-                          'choose another out_dir')
+    check_same_env_options(out, meta, env_meta)
     resume_count = int(meta.get('resume_count', 0)) + 1
     fields = _STATE_FIELDS + (_REPLAY_FIELDS if meta['replay_saved'] else ())
     if meta['replay_saved']:
