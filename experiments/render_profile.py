@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import functools
 import importlib
 import json
 import os
@@ -89,6 +90,14 @@ def kernel_summary(hlo: str, frames: int) -> dict:
           'largest': [{'bytes_per_frame': b, 'kind': k, 'name': n} for b, k, n in rows[:25]]}
 
 
+def _shaded(fused, kw, d):
+  """`fused.render(d)` with other kernel settings `kw`. It returns the frame and the
+  depth, as `render` does: without the depth, XLA drops its write and the variant
+  is faster than the default for that alone."""
+  t, col, env = fused._fused_inputs(d)
+  return renderer_pallas.shade(fused, col, env, **kw), t.reshape(fused.height, fused.width)
+
+
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
   p.add_argument('--num-envs', type=int, nargs='+', default=[64])
@@ -132,8 +141,7 @@ def main(argv=None):
       for name, kw in (('rows4', dict(rows=4)), ('rows16', dict(rows=16)),
                        ('rows32', dict(rows=32)), ('warps2', dict(num_warps=2)),
                        ('warps8', dict(num_warps=8)), ('channels', dict(channels_out=True))):
-        variants[f'fused_{name}'] = (fused, lambda d, f=fused, kw=kw: (
-            renderer_pallas.shade(f, *f._fused_inputs(d)[1:], **kw),))
+        variants[f'fused_{name}'] = (fused, functools.partial(_shaded, fused, kw))
   base = variants['full'][0]
   if args.variants:
     unknown = sorted(set(args.variants) - set(variants))
