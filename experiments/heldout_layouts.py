@@ -26,10 +26,12 @@ def main(argv=None):
   p.add_argument('--seed', type=int, default=2, help='episode seed (the same in every layout)')
   p.add_argument('--n-steps', type=int, default=1)
   p.add_argument('--policies', nargs='+', default=['learned', 'sight', 'single'])
+  p.add_argument('--meta', default=SHIPPED + 'meta_n2',
+                 help='the meta-policy run (default: the shipped one); its meta_env.json names its pi1, pi2')
   args = p.parse_args(argv)
   t0 = time.time()
   evaluation.sweep_layouts('turtlebot-compound', [SHIPPED + 'pi1', SHIPPED + 'pi2'],
-                           SHIPPED + 'meta_n2', args.out, args.seeds, single=SHIPPED + 'single',
+                           args.meta, args.out, args.seeds, single=SHIPPED + 'single',
                            episodes=args.episodes, seed=args.seed, n_steps=args.n_steps,
                            policies=args.policies)
   print(f'wall {time.time() - t0:.0f} s')

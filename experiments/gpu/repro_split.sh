@@ -27,7 +27,7 @@
 #              layouts it finished -> $OUT/layouts.tgz
 #   part pool: a meta-policy trained on a pool of layouts (POOL, default 100-131; one
 #              drawn per episode) over the shipped pi1, pi2 at N = NM (2) for META_MIN
-#              (3) minutes, then its table on layout 0 and held-out layouts HELD (1-6)
+#              (3) minutes (FLIP=1: mirrored replay; SEED=k: training seed k), then its table on layout 0 and held-out layouts HELD (1-6)
 #              -> $OUT/meta.tgz table.tgz (compare with part layouts' shipped meta-policy)
 #   part hexapod: the hexapod meta-policy over the fast and high gaits from its camera
 #              (HEX_MIN minutes), then its table over HEX_EPS episodes -> $OUT/hexapod.tgz
@@ -109,7 +109,8 @@ case ${1:?part} in
      for p in pi1 pi2; do [[ -d $R/$p ]] || cp -r mjxnav/assets/turtlebot/$p $R/; done
      REP_ARGS="${REP_ARGS:-} --no-single --n-steps ${NM:-2} --no-sweep --heldout ${HELD:-1 2 3 4 5 6}"
      rep --stages meta --minutes-per-policy ${META_MIN:-3} --meta-set eval_every=${META_EVAL:-300000} \
-       --meta-eval-from-start --meta-pool ${POOL:-$(seq -s ' ' 100 131)}
+       --meta-eval-from-start --meta-pool ${POOL:-$(seq -s ' ' 100 131)} \
+       ${FLIP:+--meta-set augment_hflip=0,1} ${SEED:+--seed $SEED}
      pack meta
      TAILN=40 PY_TIMEOUT=$((${REST_S:-580} - SECONDS)) rep --stages table
      tar czf $OUT/table.tgz -C $R table timings.json ;;
