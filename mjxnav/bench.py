@@ -44,6 +44,8 @@ class Row:
   compile_s: float
   ratio: float | None = None  # against the section's baseline (noted in `note`)
   note: str = ''
+  # The device allocator's peak since the process began (JAX cannot reset it): an upper
+  # bound for this row, which includes every row before it.
   peak_mem_mb: float | None = None
 
 
@@ -86,6 +88,7 @@ def bench_physics_and_env(env, name: str, num_envs: int, scan_steps: int = 10,
                           repeats: int = 5, action: int | None = 0) -> list[Row]:
   """Physics-only (mjx.step x substeps) vs the env step with observations."""
   states = _batched_reset(env, num_envs)
+  action = action or 0
   ctrl = (env._wheels[action] if hasattr(env, '_wheels') else
           jnp.zeros((env.mj_model.nu,), jnp.float32))
 
@@ -97,7 +100,7 @@ def bench_physics_and_env(env, name: str, num_envs: int, scan_steps: int = 10,
     return jax.lax.scan(body, data, None, length=scan_steps)[0]
 
   if hasattr(env, 'num_actions'):
-    acts = jnp.zeros((num_envs,), jnp.int32) + (action or 0)
+    acts = jnp.zeros((num_envs,), jnp.int32) + action
   else:
     acts = jnp.zeros((num_envs, env.action_size), jnp.float32)
 

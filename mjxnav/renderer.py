@@ -32,6 +32,7 @@ boxes and height fields), Lambert (diffuse + ambient) lighting from the model's 
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Sequence
 
 import flax.struct
@@ -612,7 +613,8 @@ class Renderer:
         either way.
 
     Raises:
-      ConfigError: bad arguments. UnknownNameError: unknown camera or body names.
+      ConfigError: bad arguments, or no geom visible. UnknownNameError: unknown camera
+        or body names.
       ModelError: a camera that is not a perspective camera given by fovy.
     """
     m = mj_model
@@ -671,6 +673,9 @@ class Renderer:
       if typ == _MESH:
         n_mesh_faces += int(m.mesh_facenum[m.geom_dataid[g]])
       vis.append(g)
+    if not vis:
+      raise ConfigError('renderer: no geom is visible to this camera: every geom is '
+                        'excluded (exclude_bodies), outside geom_groups or transparent')
     if n_mesh_faces > max_mesh_faces:
       raise ConfigError(f'renderer: the visible meshes have {n_mesh_faces} triangles, more '
                         f'than max_mesh_faces={max_mesh_faces} (meshes are cast by brute '
@@ -813,6 +818,11 @@ class Renderer:
           _DIRECTIONAL if m.light_directional[l] else _SPOT)
       if not m.light_active[l] or typ not in (_SPOT, _DIRECTIONAL, _POINT):
         continue
+      if hasattr(m, 'light_mode') and int(m.light_mode[l]) != int(mujoco.mjtCamLight.mjCAMLIGHT_FIXED):
+        # mjx.Data has no light poses: a tracking or targeting light is placed as if
+        # fixed to its body, where MuJoCo moves it.
+        warnings.warn(f'renderer: light {l} has mode {int(m.light_mode[l])} (track or target); '
+                      'it is rendered as fixed to its body', stacklevel=2)
       lights.append((typ, int(m.light_bodyid[l]), tuple(map(float, m.light_pos[l])),
                      tuple(map(float, m.light_dir[l])), tuple(map(float, m.light_ambient[l])),
                      tuple(map(float, m.light_diffuse[l])),

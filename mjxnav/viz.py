@@ -201,7 +201,8 @@ def write_video(path: str, frames: Sequence[np.ndarray], fps: int = 10) -> str:
       return path
     except Exception:  # no ffmpeg backend  # noqa: BLE001
       path = path[:-4] + '.gif'
-  imageio.mimsave(path, list(frames), duration=1.0 / fps, loop=0)
+  # imageio's pillow GIF writer takes the frame duration in milliseconds.
+  imageio.mimsave(path, list(frames), duration=1000.0 / fps, loop=0)
   return path
 
 

@@ -97,6 +97,23 @@ def test_turtlebot_nan_state_is_a_fault_with_clean_outputs(tiny):
     assert np.isfinite(np.asarray(out.info[k])).all(), k
 
 
+def test_a_turtlebot_fault_keeps_the_episode_counters(tiny):
+  """The env zeroes its own outputs on a fault, not the training wrapper's episode
+  counters: the faulted episode is logged with the return and length it had."""
+  from mjxnav.envs.wrappers import EpisodeWrapper
+  env = EpisodeWrapper(tiny[0], 50, action_repeat=1)
+  reset, step = jax.jit(env.reset), jax.jit(env.step)
+  s = reset(jax.random.PRNGKey(0))
+  s = step(step(s, jnp.int32(0)), jnp.int32(0))   # two forward steps: +5 each
+  bad = s.replace(pipeline_state=s.pipeline_state.replace(
+      qvel=s.pipeline_state.qvel.at[0].set(jnp.nan)))
+  out = step(bad, jnp.int32(0))
+  assert float(out.info['fault']) == 1 and float(out.reward) == 0
+  assert float(out.info['steps']) == 3
+  assert float(out.info['episode_metrics']['sum_reward']) == 10.0
+  assert float(out.info['episode_metrics']['length']) == 3
+
+
 CFG = dict(num_envs=8, iterations_per_chunk=25, replay_size=480, burn_in=40,
            batch_size=16, updates_per_iteration=2, mlp_features=(16,), hidden=16,
            episode_length=10, epsilon_start=1.0, epsilon_end=1.0, learning_rate=1e-3,

@@ -93,6 +93,12 @@ CASES = [
      r'length must be >= 1, got 0'),
     ('env-option-range-mjx', 'train --env probe-spring --out {new} --env-set stiffness=-1',
      r'stiffness must be a finite number >= 0'),
+    ('wheel-over-its-limit', 'train --env turtlebot-tiny --out {new} --env-set forward_speed=0.3',
+     r'ask a wheel for 9.09 rad/s, over its actuator limit of 8.0 rad/s'),
+    ('turn-rate-zero', 'train --env turtlebot-tiny --out {new} --env-set turn_rate=0',
+     r'turn_speed and turn_rate must be > 0'),
+    ('dynamic-layout-pool', 'train --env turtlebot-dynamic-tiny --out {new} --env-set layout_pool=0,1',
+     r'layout_pool is not available on the dynamic-obstacle envs'),
     # Malformed values.
     ('steps-not-int', 'train --env probe-constant --out {new} --steps abc',
      r"argument --steps: invalid int value: 'abc' \(see `mjxnav train --help`\)"),

@@ -352,6 +352,18 @@ def test_bad_arguments_raise_named_errors(walls):
     Renderer.build(m2, 'c', 8, 8, method='columns')
   with pytest.raises(UnknownNameError, match='site'):
     walls[3].lidar(walls[2], 'nosite')
+  # A camera that can see nothing is refused at build, not at the first frame.
+  with pytest.raises(ConfigError, match='no geom is visible'):
+    Renderer.build(m2, 'c', 8, 8, geom_groups=(4,))
+
+
+def test_a_tracking_light_warns():
+  """mjx.Data holds no light poses, so a light MuJoCo moves (track, target) is drawn
+  fixed to its body: the build says so."""
+  m, _, _ = make('<mujoco><worldbody><light mode="track" pos="0 0 2"/>'
+                 '<geom type="sphere" size=".1"/><camera name="c"/></worldbody></mujoco>')
+  with pytest.warns(UserWarning, match='track or target'):
+    Renderer.build(m, 'c', 8, 8)
 
 
 
@@ -754,3 +766,18 @@ print(os.environ["MUJOCO_GL"], "none" if im is None else im[3, 4].tolist())
     assert r > 60 and g < 10 and b < 10, pixel
   if not (ctypes.util.find_library('OSMesa') or ctypes.util.find_library('EGL')):
     assert backend == 'disable' and pixel == 'none'
+
+
+def test_gif_video_plays_at_its_frame_rate(tmp_path):
+  """Without ffmpeg (or for a .gif path) the episode video is a GIF: its frames must
+  last 1/fps, which the GIF stores in milliseconds."""
+  from PIL import Image
+  from mjxnav import viz
+  frames = [np.full((6, 8, 3), 40 * i, np.uint8) for i in range(3)]
+  path = viz.write_video(str(tmp_path / 'ep.gif'), frames, fps=4)
+  with Image.open(path) as im:
+    durations = []
+    for i in range(im.n_frames):
+      im.seek(i)
+      durations.append(im.info['duration'])
+  assert im.n_frames == 3 and durations == [250, 250, 250]

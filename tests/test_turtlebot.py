@@ -63,6 +63,15 @@ def test_forward_speed_and_turn_rates(tiny):
     assert moved / (4 * env.dt) == pytest.approx(c.turn_speed, rel=0.25)
 
 
+def test_the_wheel_limit_is_the_models(tiny):
+  """Config validation refuses wheel speeds the actuators would clamp; its limit must
+  be the model's ctrlrange."""
+  env = tiny[0]
+  np.testing.assert_array_equal(env.mj_model.actuator_ctrlrange,
+                                [[-turtlebot.WHEEL_CTRL_LIMIT, turtlebot.WHEEL_CTRL_LIMIT]] * 2)
+  assert np.abs(np.asarray(env._wheels)).max() < turtlebot.WHEEL_CTRL_LIMIT
+
+
 def test_driving_into_a_wall_collides(tiny):
   env, reset, step = tiny
   state = reset(jax.random.PRNGKey(0))

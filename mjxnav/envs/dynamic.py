@@ -97,6 +97,9 @@ class DynamicConfig(turtlebot.TurtlebotConfig):
 
   def validate(self) -> 'DynamicConfig':
     super().validate()
+    if self.layout_pool:
+      raise ConfigError('layout_pool is not available on the dynamic-obstacle envs (their '
+                        'obstacles are placed from the layout); use course_seed')
     spec = arena.COURSES[self.course]
     free = spec.cell_size / 2 - spec.wall_thickness / 2  # centreline to wall surface
     h = self.obstacle_size / 2
@@ -343,7 +346,8 @@ class DynamicEnv(turtlebot.TurtlebotEnv):
     out = super().step(state.replace(pipeline_state=data), action)
     info = dict(out.info)
     info['step_count'] = steps
-    info.update(self._obstacle_info(out.pipeline_state, info))
+    # From the physics state, so after a fault it would hold NaN: zeroed like the rest.
+    info.update(base.sanitize(self._obstacle_info(out.pipeline_state, info), out.info['fault'] > 0))
     return out.replace(info=info)
 
   # ------------------------------------------------------------------ behaviours

@@ -58,6 +58,7 @@ from mjxnav.errors import ConfigError, unknown
 MODEL_PATH = os.path.join(os.path.dirname(os.path.dirname(__file__)), 'models', 'turtlebot.xml')
 WHEEL_RADIUS = 0.033
 WHEEL_SEPARATION = 0.160
+WHEEL_CTRL_LIMIT = 8.0  # rad/s: the wheel actuators' ctrlrange in models/turtlebot.xml
 
 FORWARD, LEFT, RIGHT = 0, 1, 2
 ACTION_NAMES = ('forward', 'left', 'right')
@@ -134,11 +135,23 @@ class TurtlebotConfig:
       raise ConfigError('random_start_fraction must be in [0, 1]')
     if self.episode_length < 0:
       raise ConfigError('episode_length must be >= 0 (0 = course default)')
+    if self.turn_rate <= 0 or self.turn_speed <= 0:
+      raise ConfigError(f'turn_speed and turn_rate must be > 0, got {self.turn_speed}, '
+                        f'{self.turn_rate}')
     if self.turn_speed / self.turn_rate < WHEEL_SEPARATION / 2 - 1e-9:
       raise ConfigError('turn_speed / turn_rate below half the wheel separation would '
                         'spin the inner wheel backwards; turns must be forward arcs')
     if self.turn_speed >= self.forward_speed:
       raise ConfigError('forward_speed must exceed turn_speed (as in the paper)')
+    # The wheels' actuators clamp their command (models/turtlebot.xml's ctrlrange): a
+    # faster command would drive slower than configured, and everything computed from
+    # the configured speeds (meta-step distances, dead reckoning) would be off.
+    fastest = max(np.abs(wheel_speeds(self.forward_speed, 0.0)).max(),
+                  np.abs(wheel_speeds(self.turn_speed, self.turn_rate)).max())
+    if fastest > WHEEL_CTRL_LIMIT + 1e-9:
+      raise ConfigError(f'forward_speed / turn_speed + turn_rate ask a wheel for {fastest:.2f} '
+                        f'rad/s, over its actuator limit of {WHEEL_CTRL_LIMIT} rad/s (at most '
+                        f'{WHEEL_CTRL_LIMIT * WHEEL_RADIUS:.3f} m/s straight ahead)')
     return self
 
 
@@ -368,12 +381,13 @@ class TurtlebotEnv(base.MjxEnv):
     else:
       obs = frame
     f = fault.astype(jnp.float32)
-    info = dict(state.info)
-    info.update(base.stack_info(
+    own = base.stack_info(
         xy=xy, progress=progress, region=self.course.region_at(xy), success=success,
         collision=collision, fault=fault,
-        end_bootstraps=success & c.goal_bootstraps, min_range=min_range))
-    info = base.sanitize(info, fault) | {'rng': state.info['rng'], 'fault': f}
+        end_bootstraps=success & c.goal_bootstraps, min_range=min_range)
+    # Only this step's own entries: the wrappers' (brax's episode counters, passed
+    # through) must survive a fault, or the faulted episode is logged as return 0.
+    info = dict(state.info) | base.sanitize(own, fault) | {'rng': state.info['rng'], 'fault': f}
     obs = base.sanitize(obs, fault)
     metrics = {'success': success.astype(jnp.float32),
                'collision': collision.astype(jnp.float32), 'fault': f}
