@@ -529,6 +529,14 @@ def _tex_image(m, t: int) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------- renderer
+def _side_normal(L: dict) -> jax.Array:
+  """(W, 3) outward normal of each column's wall face (`Renderer._columns` layer L):
+  the face the column's ray enters by, or, from inside the footprint, leaves by."""
+  away = jnp.where(L['ri'] < 0, 1.0, -1.0)[:, None]
+  return jnp.where(L['xface'][:, None], away * jnp.sign(L['hlx'])[:, None] * L['ex'],
+                   away * jnp.sign(L['hly'])[:, None] * L['ey'])
+
+
 @flax.struct.dataclass
 class Renderer:
   """A raycast camera (RGB, depth, geom ids) and planar LIDAR for one MuJoCo model.
@@ -1001,9 +1009,12 @@ class Renderer:
       tx1, tx2 = (-sx - ox) * ix, (sx - ox) * ix
       ty1, ty2 = (-sy - oy) * iy, (sy - oy) * iy
       inx, iny = jnp.minimum(tx1, tx2), jnp.minimum(ty1, ty2)
+      outx, outy = jnp.maximum(tx1, tx2), jnp.maximum(ty1, ty2)
       r_in = jnp.maximum(inx, iny)
-      r_out = jnp.minimum(jnp.maximum(tx1, tx2), jnp.maximum(ty1, ty2))
-      return r_in, r_out, inx >= iny
+      r_out = jnp.minimum(outx, outy)
+      # Which face: an x face where the x slab is entered last; seen from inside the
+      # footprint (r_in < 0) the hit is the exit, an x face where that slab is left first.
+      return r_in, r_out, jnp.where(r_in < 0, outx <= outy, inx >= iny)
 
     # All columns x all walls, reduced straight away (only min/argmin leave the fusion).
     hlx = hdir[:, None, 0] * ex[None, :, 0] + hdir[:, None, 1] * ex[None, :, 1]  # (W, N)
@@ -1042,16 +1053,18 @@ class Renderer:
       zc = c[j, 2]
       zlo, zhi = zc - size[j, 2] - oz, zc + size[j, 2] - oz               # (W,)
       rz1, rz2 = zlo * ik, zhi * ik                                      # (H, W)
-      rzmin = jnp.minimum(rz1, rz2)
+      rzmin, rzmax = jnp.minimum(rz1, rz2), jnp.maximum(rz1, rz2)
       ent = jnp.maximum(ri, rzmin)
-      ext = jnp.minimum(ro, jnp.maximum(rz1, rz2))
+      ext = jnp.minimum(ro, rzmax)
       ok = ok_col & (ent <= ext) & (ext >= 0)
-      r = jnp.where(ent >= 0, ent, ext)
+      inside = ent < 0          # the camera is inside the wall: the hit is its exit
+      r = jnp.where(inside, ext, ent)
       rr = jnp.where(ok, r, jnp.inf)
       better = rr < best_r
       best_r = jnp.where(better, rr, best_r)
       best_l = jnp.where(better, li, best_l)
-      layers.append(dict(j=j, r=r, side=ri >= rzmin, xface=xface, olx=olx[j], oly=oly[j],
+      side = jnp.where(inside, ro <= rzmax, ri >= rzmin)
+      layers.append(dict(j=j, r=r, side=side, inside=inside, xface=xface, olx=olx[j], oly=oly[j],
                          hlx=hx, hly=hy, ex=exj, ey=eyj, cz=zc, ri=ri, ro=ro, ok=ok_col,
                          zlo=zlo, zhi=zhi))
     return best_r, best_l, layers
@@ -1070,9 +1083,9 @@ class Renderer:
       side = L['side']
       xface = L['xface'][None]
       ax = jnp.where(side, jnp.where(xface, 0, 1), 2)
-      nside = jnp.where(L['xface'][:, None], -jnp.sign(L['hlx'])[:, None] * L['ex'],
-                        -jnp.sign(L['hly'])[:, None] * L['ey'])           # (W, 3)
-      ntop = _vec3(0.0, 0.0, -jnp.sign(k))
+      nside = _side_normal(L)                                              # (W, 3)
+      # The top (or bottom) faces the camera; from inside, the one the ray leaves by.
+      ntop = _vec3(0.0, 0.0, jnp.where(L['inside'], jnp.sign(k), -jnp.sign(k)))
       n = jnp.where(side[..., None], nside[None], ntop)
       pl = _vec3(xl, yl, zl)
       rl = self._material(row[None], pl, size[None], ax)
@@ -1360,8 +1373,7 @@ class Renderer:
       t = jnp.where(td < t, td, t)
     row = table[jnp.asarray(np.array(self.col_vis, np.int32))[L['j']]]       # (W, C)
     mode = row[:, _NF + _I_TEXMODE]
-    nside = jnp.where(L['xface'][:, None], -jnp.sign(L['hlx'])[:, None] * L['ex'],
-                      -jnp.sign(L['hly'])[:, None] * L['ey'])               # (W, 3)
+    nside = _side_normal(L)                                                # (W, 3)
     fields = dict(
         ok=L['ok'], ri=L['ri'], ro=L['ro'], zlo=L['zlo'], zhi=L['zhi'], olx=L['olx'],
         oly=L['oly'], hlx=L['hlx'], hly=L['hly'], cz=L['cz'], xface=L['xface'],

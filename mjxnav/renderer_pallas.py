@@ -96,12 +96,13 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
 
   # The wall of each column, hit from this pixel's elevation (Renderer._columns).
   rz1, rz2 = c('zlo') * ik, c('zhi') * ik
-  rzmin = jnp.minimum(rz1, rz2)
+  rzmin, rzmax = jnp.minimum(rz1, rz2), jnp.maximum(rz1, rz2)
   ri, ro = c('ri'), c('ro')
   ent = jnp.maximum(ri, rzmin)
-  ext = jnp.minimum(ro, jnp.maximum(rz1, rz2))
+  ext = jnp.minimum(ro, rzmax)
   ok = (c('ok') > 0.5) & (ent <= ext) & (ext >= 0)
-  rw = jnp.where(ent >= 0, ent, ext)
+  inside = ent < 0                                             # the hit is the exit
+  rw = jnp.where(inside, ext, ent)
   t_wall = jnp.where(ok, rw, jnp.inf) * sq
   dx, dy, dz = c('hx') * scale, c('hy') * scale, k * scale     # the pixel's unit ray
 
@@ -109,12 +110,12 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
   xl = c('olx') + rw * c('hlx')
   yl = c('oly') + rw * c('hly')
   zl = e(2) + k * rw - c('cz')
-  side = ri >= rzmin
+  side = jnp.where(inside, ro <= rzmax, ri >= rzmin)
   xface = c('xface') > 0.5
   ax = jnp.where(side, jnp.where(xface, 0, 1), 2)
   nx = jnp.where(side, c('nsx'), 0.0)
   ny = jnp.where(side, c('nsy'), 0.0)
-  nz = jnp.where(side, c('nsz'), -jnp.sign(k))
+  nz = jnp.where(side, c('nsz'), jnp.where(inside, jnp.sign(k), -jnp.sign(k)))
   sx, sy, sz = c('sx'), c('sy'), c('sz')
   cu = jnp.where(ax == 0, yl, xl)
   su = jnp.where(ax == 0, sy, sx)

@@ -293,6 +293,33 @@ def test_columns_camera_inside_a_crossing_wall():
   assert_depth_matches(jax.jit(r.depth)(dx), ref)
 
 
+def test_columns_shade_the_exit_face_from_inside_a_wall():
+  """From inside a wall the hit is the wall's exit: its face (normal, texture axes) is
+  the one the ray leaves by, as the dense path (and mj_ray's box test) finds it."""
+  xml = f'''<mujoco><default><geom contype="0" conaffinity="0"/></default>
+    <asset><texture name="t" type="2d" builtin="checker" rgb1=".9 .8 .7" rgb2=".4 .3 .2"
+             width="16" height="16"/><material name="t" texture="t" texrepeat="4 4"/></asset>
+    <worldbody><light pos="0 0 4" dir=".6 .3 -1" directional="true"/>
+      <geom name="floor" type="plane" size="4 4 .1" rgba=".5 .5 .6 1"/>
+      <geom name="wall" type="box" size="1 .05 .3" pos="0 0 .3" material="t"/>
+      <camera name="cam" pos=".9 0 .15" xyaxes="{look_at([.9, 0, .15], [1.9, .1, .15])}" fovy="90"/>
+    </worldbody></mujoco>'''
+  m, d, dx = make(xml)
+  cols = Renderer.build(m, 'cam', 32, 24, method='columns', shading='xla')
+  dense = Renderer.build(m, 'cam', 32, 24, method='dense')
+  rgb_c, depth_c = jax.jit(cols.render)(dx)
+  rgb_d, depth_d = jax.jit(dense.render)(dx)
+  depth_c = np.asarray(depth_c)
+  np.testing.assert_allclose(depth_c, np.asarray(depth_d), atol=DEPTH_TOL)
+  inside = depth_c < 0.5          # the pixels that see the wall's faces from inside
+  assert inside.mean() > 0.3
+  diff = np.abs(np.asarray(rgb_c, int) - np.asarray(rgb_d, int)).max(-1)
+  assert np.mean(diff[inside] <= 2) > 0.98
+  # The fused kernel (interpreted here) shades them alike.
+  fused = cols.with_shading('pallas')
+  np.testing.assert_array_equal(np.asarray(jax.jit(fused.render)(dx)[0]), np.asarray(rgb_c))
+
+
 def test_vmap_and_jit_batch_equals_single_renders(walls):
   m, d, dx, r, render = walls
   datas = []
