@@ -174,7 +174,7 @@ class HexapodConfig:
     fall_height: a fall is the torso centre lower than this over the local ground, m
       (it stands at ~0.113 m).
     max_tilt_deg: a fall is also the torso tilted more than this from upright, deg.
-    reset_noise: std of the uniform noise on the initial joint angles (rad) and yaw.
+    reset_noise: half-width of the uniform noise on the initial joint angles (rad) and yaw.
     episode_length: default time limit in control steps (0: the course's default,
       `DEFAULT_EPISODE_LENGTH`); applied by `EpisodeWrapper`.
     width, height: camera image size in pixels.
