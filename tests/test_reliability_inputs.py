@@ -93,6 +93,8 @@ CASES = [
      r'length must be >= 1, got 0'),
     ('env-option-range-mjx', 'train --env probe-spring --out {new} --env-set stiffness=-1',
      r'stiffness must be a finite number >= 0'),
+    ('env-option-range-durations', 'train --env probe-discount --out {new} --env-set duration=3',
+     r'duration must be two integers >= 1 \(one per step\), got 3$'),
     ('wheel-over-its-limit', 'train --env turtlebot-tiny --out {new} --env-set forward_speed=0.3',
      r'ask a wheel for 9.09 rad/s, over its actuator limit of 8.0 rad/s'),
     ('turn-rate-zero', 'train --env turtlebot-tiny --out {new} --env-set turn_rate=0',

@@ -63,6 +63,15 @@ def test_forward_speed_and_turn_rates(tiny):
     assert moved / (4 * env.dt) == pytest.approx(c.turn_speed, rel=0.25)
 
 
+def test_a_new_course_needs_an_episode_length(monkeypatch):
+  """A course added to arena.COURSES (ARCHITECTURE.md's recipe) without a default
+  episode length is a config error naming the fix, not a KeyError."""
+  monkeypatch.setitem(arena.COURSES, 'mine', arena.COURSES['tiny'])
+  with pytest.raises(ConfigError, match="course 'mine' has no default episode length"):
+    turtlebot.TurtlebotConfig(course='mine').validate()
+  assert turtlebot.TurtlebotConfig(course='mine', episode_length=50).validate()
+
+
 def test_the_wheel_limit_is_the_models(tiny):
   """Config validation refuses wheel speeds the actuators would clamp; its limit must
   be the model's ctrlrange."""

@@ -144,7 +144,13 @@ class Discount(ProbeEnv):
   horizon = 2
 
   def __init__(self, duration=(1, 1)):
-    self.duration = tuple(int(d) for d in duration)
+    try:
+      self.duration = tuple(int(d) for d in duration)
+    except (TypeError, ValueError):
+      self.duration = ()
+    # One duration per step (an index past the end would clamp silently under jit).
+    if len(self.duration) != 2 or min(self.duration) < 1:
+      raise ConfigError(f'duration must be two integers >= 1 (one per step), got {duration!r}')
 
   def _obs(self, phase, ctx):
     return jnp.reshape(jnp.minimum(phase, 1).astype(jnp.float32), (1,))

@@ -135,6 +135,9 @@ class TurtlebotConfig:
       raise ConfigError('random_start_fraction must be in [0, 1]')
     if self.episode_length < 0:
       raise ConfigError('episode_length must be >= 0 (0 = course default)')
+    if not self.episode_length and self.course not in EPISODE_LENGTHS:
+      raise ConfigError(f'course {self.course!r} has no default episode length '
+                        '(EPISODE_LENGTHS): set episode_length')
     if self.turn_rate <= 0 or self.turn_speed <= 0:
       raise ConfigError(f'turn_speed and turn_rate must be > 0, got {self.turn_speed}, '
                         f'{self.turn_rate}')
