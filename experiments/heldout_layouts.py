@@ -27,11 +27,13 @@ def main(argv=None):
   p.add_argument('--n-steps', type=int, default=1)
   p.add_argument('--policies', nargs='+', default=['learned', 'sight', 'single'])
   p.add_argument('--meta', default=SHIPPED + 'meta_n2',
-                 help='the meta-policy run (default: the shipped one); its meta_env.json names its pi1, pi2')
+                 help='the meta-policy run (default: the shipped one), over the low-level '
+                      'policies its meta_env.json names')
   args = p.parse_args(argv)
   t0 = time.time()
-  evaluation.sweep_layouts('turtlebot-compound', [SHIPPED + 'pi1', SHIPPED + 'pi2'],
-                           args.meta, args.out, args.seeds, single=SHIPPED + 'single',
+  low = evaluation.read_meta_spec(args.meta)['low']
+  evaluation.sweep_layouts('turtlebot-compound', low, args.meta, args.out, args.seeds,
+                           single=SHIPPED + 'single',
                            episodes=args.episodes, seed=args.seed, n_steps=args.n_steps,
                            policies=args.policies)
   print(f'wall {time.time() - t0:.0f} s')

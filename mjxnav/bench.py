@@ -85,10 +85,9 @@ def _batched_reset(env, num_envs: int, seed: int = 0):
 
 
 def bench_physics_and_env(env, name: str, num_envs: int, scan_steps: int = 10,
-                          repeats: int = 5, action: int | None = 0) -> list[Row]:
+                          repeats: int = 5, action: int = 0) -> list[Row]:
   """Physics-only (mjx.step x substeps) vs the env step with observations."""
   states = _batched_reset(env, num_envs)
-  action = action or 0
   ctrl = (env._wheels[action] if hasattr(env, '_wheels') else
           jnp.zeros((env.mj_model.nu,), jnp.float32))
 

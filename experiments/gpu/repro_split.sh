@@ -27,7 +27,8 @@
 #              layouts it finished -> $OUT/layouts.tgz
 #   part pool: a meta-policy trained on a pool of layouts (POOL, default 100-131; one
 #              drawn per episode) over the shipped pi1, pi2 at N = NM (2) for META_MIN
-#              (3) minutes (FLIP=1: mirrored replay; SEED=k: training seed k), then its table on layout 0 and held-out layouts HELD (1-6)
+#              (3) minutes (FLIP=1: mirrored replay; SEED=k: training seed k), then
+#              its table on layout 0 and held-out layouts HELD (1-6)
 #              -> $OUT/meta.tgz table.tgz (compare with part layouts' shipped meta-policy)
 #   part hexapod: the hexapod meta-policy over the fast and high gaits from its camera
 #              (HEX_MIN minutes), then its table over HEX_EPS episodes -> $OUT/hexapod.tgz
