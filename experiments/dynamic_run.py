@@ -23,6 +23,7 @@ The same as the CLI:
 
 from __future__ import annotations
 
+from mjxnav import dqn
 import argparse
 import json
 import os
@@ -93,8 +94,8 @@ def main(argv=None):
   if 'meta' in args.stages:
     t0 = time.perf_counter()
     train_kwargs = {'random_start_fraction': args.train_start_fraction, **env_kwargs}
-    meta = hier.build_meta_env(ENV, list(LOW), n_steps, env_kwargs=train_kwargs)
-    res = runner.train(meta, out_dir=meta_dir, resume=True, time_limit_s=60 * minutes,
+    meta = evaluation.build_meta_env(ENV, list(LOW), n_steps, env_kwargs=train_kwargs)
+    res = dqn.train(meta, out_dir=meta_dir, resume=True, time_limit_s=60 * minutes,
                        overrides=[f'total_steps={meta_steps}', f'num_envs={cfg["num_envs"]}',
                                   'discount_mode=smdp', *cfg['dqn'], *args.set])
     with open(os.path.join(meta_dir, 'meta_env.json'), 'w') as f:

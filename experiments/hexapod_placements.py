@@ -76,7 +76,7 @@ def main(argv=None):
     t0 = time.perf_counter()
     meta, selectors, names = evaluation.build('hexapod-terrain', spec['low'], spec['n_steps'],
                                               args.meta, None, {**base, 'obstacle_x': x})
-    results = hier.make_evaluator(meta, selectors, args.episodes,
+    results = evaluation.make_evaluator(meta, selectors, args.episodes,
                                   keep_traces=args.episodes)(jax.random.PRNGKey(args.seed))
     dt = meta.env.dt
     zone = meta.env.course.zone

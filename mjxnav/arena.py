@@ -40,6 +40,7 @@ import numpy as np
 
 from mjxnav._mjx import mujoco
 from mjxnav.errors import ConfigError, unknown
+from mjxnav.renderer import brick_texture
 
 REGION_NAMES = ('brick', 'dark')
 
@@ -131,6 +132,23 @@ COURSES = {
     'dynamic': CourseSpec('dynamic', (Block(0, 'straights', 16),), cell_size=1.0),
     'tiny-dynamic': CourseSpec('tiny-dynamic', (Block(0, 'straight', 5),), cell_size=1.0),
 }
+
+
+def one_theme(spec: CourseSpec, theme: int, name: str) -> CourseSpec:
+  """`spec` with every block in `theme`: the same layouts (straights and winding),
+  one look. Themes do not enter the layout's random walk, so a seed gives the same
+  cells and the same walls (collinear walls of one theme merge into fewer boxes)."""
+  return dataclasses.replace(spec, name=name, blocks=tuple(
+      dataclasses.replace(b, theme=theme) for b in spec.blocks))
+
+
+# The compound and tiny compound courses painted in one theme: an elementary policy
+# trained on them meets both layouts of the compound course in its own look, so it
+# can drive any layout of its theme (pi1 the brick ones, pi2 the dark ones).
+for _base in ('compound', 'tiny-compound'):
+  for _theme, _look in enumerate(REGION_NAMES):
+    COURSES[f'{_base}-{_look}'] = one_theme(COURSES[_base], _theme, f'{_base}-{_look}')
+del _base, _theme, _look
 
 
 def _walk(spec: CourseSpec, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
@@ -393,7 +411,6 @@ class Course:
     period, one material per wall length, so MuJoCo's renderer and ours show the same
     0.4 m brick period (MuJoCo stretches `texuniform` textures on long box faces).
     """
-    from mjxnav.renderer import brick_texture
     cs = self.spec.cell_size
     # Floor texture: `floor_texels_per_cell` texels per grid cell, the cell's theme
     # colour (neutral outside); several texels per cell keep edges crisp when filtered.

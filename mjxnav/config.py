@@ -1,13 +1,204 @@
-"""Helpers for frozen config dataclasses: overrides from `key=value` strings."""
+"""Typed configs: fields that declare what they allow, and `key=value` overrides.
+
+A config is a frozen dataclass whose fields are made with `field(default, ...)`, which
+declares beside the field what values it allows (a range, choices, items of a tuple).
+`validate(cfg)` checks every field once, by its type and that declaration, and raises
+a one-line `ConfigError` naming the field, the value and what is allowed; configs call
+it from `__post_init__` (`Validated`), so no config object holds a bad value.
+
+`apply_overrides(cfg, ['key=value', ...])` is the command line's edge: it parses
+strings into typed values (the CLI's `--set`); inside the library configs are built
+as objects (`DQNConfig(num_envs=...)`, `dataclasses.replace`).
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import types
 import typing
 from typing import Any, Sequence
 
 from mjxnav.errors import ConfigError
+
+__all__ = ['Check', 'field', 'validate', 'Validated', 'check_of', 'apply_overrides', 'build',
+           'to_dict', 'from_dict', 'check_types']
+
+
+@dataclasses.dataclass(frozen=True)
+class Check:
+  """What a config field allows, beside its type (every bound optional).
+
+  ge/gt/le/lt bound a number (and each item of a tuple of numbers); `choices` lists
+  allowed values; `min_len`/`max_len` bound a tuple's length; `none`: None is allowed.
+  """
+  ge: float | None = None
+  gt: float | None = None
+  le: float | None = None
+  lt: float | None = None
+  choices: tuple | None = None
+  min_len: int | None = None
+  max_len: int | None = None
+  none: bool = False
+
+  def describe(self) -> str:
+    """The allowed values in words, e.g. '>= 1', 'in [0, 1]', 'one of a, b'."""
+    if self.choices is not None:
+      return 'one of ' + ', '.join(map(str, self.choices))
+    lo = (f'[{_num(self.ge)}' if self.ge is not None else
+          f'({_num(self.gt)}' if self.gt is not None else None)
+    hi = (f'{_num(self.le)}]' if self.le is not None else
+          f'{_num(self.lt)})' if self.lt is not None else None)
+    if lo and hi:
+      return f'in {lo}, {hi}'
+    if lo:
+      return ('>= ' if lo[0] == '[' else '> ') + lo[1:]
+    if hi:
+      return ('<= ' if hi[-1] == ']' else '< ') + hi[:-1]
+    return 'any value'
+
+  def outside(self) -> list:
+    """Values this check refuses (for tests): just past each bound, or not a choice."""
+    out = []
+    if self.ge is not None:
+      out.append(self.ge - 1 if float(self.ge).is_integer() else self.ge - 1e-3)
+    if self.gt is not None:
+      out.append(self.gt)
+    if self.le is not None:
+      out.append(self.le + 1 if float(self.le).is_integer() else self.le + 1e-3)
+    if self.lt is not None:
+      out.append(self.lt)
+    return out
+
+
+def _num(x) -> str:
+  return f'{x:g}' if isinstance(x, float) else str(x)
+
+
+def field(default, *, doc: str = '', **check) -> Any:
+  """A dataclass field with `default` and the `Check(**check)` it must pass."""
+  meta = {'check': Check(**check), 'doc': doc}
+  if isinstance(default, (list, dict, set)):
+    raise TypeError('config defaults are immutable (use a tuple)')
+  return dataclasses.field(default=default, metadata=meta)
+
+
+def check_of(cls, name: str) -> Check | None:
+  """The `Check` declared for field `name` of config class `cls` (None: undeclared)."""
+  for f in dataclasses.fields(cls):
+    if f.name == name:
+      return f.metadata.get('check')
+  raise KeyError(name)
+
+
+def _strip_optional(typ):
+  origin = typing.get_origin(typ)
+  if origin is typing.Union or origin is types.UnionType:
+    args = [a for a in typing.get_args(typ) if a is not type(None)]
+    if len(args) == 1:
+      return args[0], True
+  return typ, False
+
+
+def _scalar_problem(typ, v) -> str | None:
+  """Why `v` is not of scalar type `typ` (None: it is)."""
+  if typing.get_origin(typ) is typing.Literal:
+    allowed = typing.get_args(typ)
+    return None if v in allowed else 'one of ' + ', '.join(map(str, allowed))
+  if typ is bool:
+    return None if isinstance(v, bool) else 'true or false'
+  if typ is int:
+    ok = isinstance(v, int) and not isinstance(v, bool)
+    try:  # numpy integers
+      import numpy as np
+      ok = ok or isinstance(v, np.integer)
+    except ImportError:  # pragma: no cover
+      pass
+    return None if ok else 'an integer'
+  if typ is float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+      try:
+        import numpy as np
+        if isinstance(v, np.floating | np.integer):
+          v = float(v)
+        else:
+          return 'a number'
+      except ImportError:  # pragma: no cover
+        return 'a number'
+    return None if math.isfinite(v) else 'a finite number'
+  if typ is str:
+    return None if isinstance(v, str) else 'a string'
+  return None  # other types: the config checks them itself
+
+
+def _bound_problem(check: Check, v) -> bool:
+  if check.choices is not None:
+    return v not in check.choices
+  if not isinstance(v, (int, float)) or isinstance(v, bool):
+    return False
+  return ((check.ge is not None and not v >= check.ge) or
+          (check.gt is not None and not v > check.gt) or
+          (check.le is not None and not v <= check.le) or
+          (check.lt is not None and not v < check.lt))
+
+
+def validate(cfg) -> None:
+  """Checks every field of config `cfg` by its type and declared `Check`.
+
+  Raises:
+    ConfigError: one line naming the first bad field, its value and what is allowed.
+  """
+  cls = type(cfg)
+  hints = typing.get_type_hints(cls)
+  for f in dataclasses.fields(cfg):
+    v = getattr(cfg, f.name)
+    check = f.metadata.get('check') or Check()
+    typ, optional = _strip_optional(hints.get(f.name, f.type))
+    if v is None:
+      if optional or check.none:
+        continue
+      _refuse(cls, f.name, v, 'a value, not None')
+    if typing.get_origin(typ) is tuple:
+      if not isinstance(v, tuple):
+        _refuse(cls, f.name, v, 'a tuple (comma-separated values)')
+      args = [a for a in typing.get_args(typ) if a is not Ellipsis]
+      if ((check.min_len is not None and len(v) < check.min_len) or
+          (check.max_len is not None and len(v) > check.max_len)):
+        want = (f'{check.min_len} to {check.max_len}' if check.max_len is not None and
+                check.min_len != check.max_len else
+                f'exactly {check.min_len}' if check.max_len is not None else
+                f'at least {check.min_len}')
+        _refuse(cls, f.name, v, f'{want} items')
+      for item in v:
+        problem = _scalar_problem(args[0], item) if args else None
+        if problem or _bound_problem(check, item):
+          _refuse(cls, f.name, v, f'items that are {problem or check.describe()}')
+      continue
+    problem = _scalar_problem(typ, v)
+    if problem:
+      _refuse(cls, f.name, v, problem + ('' if check.describe() == 'any value'
+                                         or problem.startswith('one of')
+                                         else f' {check.describe()}'))
+    if _bound_problem(check, v):
+      what = 'a number' if typ is float else 'an integer' if typ is int else 'a value'
+      _refuse(cls, f.name, v, check.describe() if check.choices is not None
+              else f'{what} {check.describe()}')
+
+
+def _refuse(cls, name, v, want):
+  raise ConfigError(f'{cls.__name__}.{name} must be {want}, got {v!r}')
+
+
+class Validated:
+  """Mixin for frozen config dataclasses: `validate` on construction, then the
+  cross-field rules of `_check()` (override it; raise ConfigError)."""
+
+  def __post_init__(self):
+    validate(self)
+    self._check()
+
+  def _check(self) -> None:
+    pass
 
 
 def _convert(field: dataclasses.Field, text: str, hints: dict[str, Any]) -> Any:

@@ -9,7 +9,7 @@ from typing import Sequence
 import numpy as np
 
 
-def _plt():
+def pyplot():
   import matplotlib
   matplotlib.use('Agg')
   import matplotlib.pyplot as plt
@@ -36,7 +36,7 @@ def mujoco_camera_image(mj_model, qpos: np.ndarray, camera: str, width: int, hei
 def save_figure(fig, path: str) -> str:
   os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
   fig.savefig(path, dpi=110, bbox_inches='tight')
-  _plt().close(fig)
+  pyplot().close(fig)
   return path
 
 
@@ -47,7 +47,7 @@ def course_figure(course, title: str = '', frames: Sequence[tuple[str, np.ndarra
   `frames` are (label, uint8 (H, W, 3) image) pairs, laid out `frames_per_row` to a
   row; `pose` (x, y, yaw) marks the robot.
   """
-  plt = _plt()
+  plt = pyplot()
   n = len(frames)
   cols = min(frames_per_row, n) if n else 0
   rows = -(-n // cols) if n else 1
@@ -86,7 +86,7 @@ def activation_map(course, paths: Sequence[tuple[str, np.ndarray, np.ndarray]],
   negative policy index (after the episode ended) are skipped. `decorate(ax)`, if
   given, draws more of the scene on each map (e.g. obstacles).
   """
-  plt = _plt()
+  plt = pyplot()
   fig, axes = plt.subplots(1, len(paths), figsize=(6 * len(paths), 5.5), squeeze=False)
   for ax, (title, xy, active) in zip(axes[0], paths):
     course.draw(ax, show_centreline=False)
@@ -116,7 +116,7 @@ def episode_ends(course, ends: Sequence[tuple[str, np.ndarray, np.ndarray, np.nd
   end_active int (E,)); `course` has `draw(ax)`, `length` and `region_spans()`.
   """
   from mjxnav import arena
-  plt = _plt()
+  plt = pyplot()
   cols = min(maps_per_row, len(ends))
   rows = -(-len(ends) // cols)
   # Map rows as tall as the course's aspect needs (draw() fixes it), plus the title.
@@ -167,7 +167,7 @@ def learning_curves(runs: Sequence[tuple[str, Sequence[dict]]],
   `runs` are (label, metrics.jsonl rows) pairs (`runner.read_metrics`); a metric a run
   never logged is left out of its panel (eval/* rows exist only where it evaluated).
   """
-  plt = _plt()
+  plt = pyplot()
   cols = min(2, len(metrics))
   rows = -(-len(metrics) // cols)
   fig, axes = plt.subplots(rows, cols, figsize=(6.0 * cols, 3.6 * rows), squeeze=False)
@@ -210,5 +210,5 @@ def figure_to_array(fig) -> np.ndarray:
   """Renders a matplotlib figure to uint8 (H, W, 3)."""
   fig.canvas.draw()
   img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-  _plt().close(fig)
+  pyplot().close(fig)
   return img

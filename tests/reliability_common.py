@@ -21,6 +21,19 @@ SETS = ['iterations_per_chunk=10', 'replay_size=800', 'burn_in=64', 'batch_size=
 ARGS = ['--env', ENV, '--steps', str(STEPS), '--num-envs', '16', '--seed', '0',
         '--no-progress'] + [a for s in SETS for a in ('--set', s)]
 OVERRIDES = [f'total_steps={STEPS}', 'num_envs=16', 'seed=0'] + SETS
+
+
+def config(*extra: str):
+  """The DQNConfig the CLI builds from ARGS (and `extra` key=value overrides)."""
+  from mjxnav import config as config_lib, dqn
+  return config_lib.apply_overrides(dqn.DQNConfig(), OVERRIDES + list(extra))
+
+
+def resumed(out, **changes):
+  """The saved config of run `out`, with `changes` (resumable fields)."""
+  import dataclasses
+  from mjxnav.dqn import runner
+  return dataclasses.replace(runner.saved_config(out), **changes)
 WALL_CLOCK = ('time', 'steps_per_s')
 
 

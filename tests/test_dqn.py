@@ -154,7 +154,7 @@ def test_huber_and_gradient_clipping():
       out.append(u['w'])
     return np.stack(out)
 
-  clip = lambda g: jax.tree.map(lambda v: v / max(1.0, float(dqn._tree_norm(g))), g)
+  clip = lambda g: jax.tree.map(lambda v: v / max(1.0, float(dqn.network.tree_norm(g))), g)
   ours = run(dqn.make_optimizer(cfg), grads)
   np.testing.assert_allclose(ours, run(optax.adam(0.1), [clip(g) for g in grads]), rtol=1e-5)
   assert not np.allclose(ours, run(optax.adam(0.1), grads))

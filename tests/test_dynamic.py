@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import mjxnav
-from mjxnav import arena, evaluation, hier
+from mjxnav import arena, baselines, evaluation, hier
 from mjxnav._mjx import mujoco
 from mjxnav.envs import dynamic, turtlebot
 from mjxnav.envs.base import yaw_quat, quat_mul
@@ -228,7 +228,7 @@ def test_lidar_sees_the_moving_box(tiny):
 
 def test_dead_reckoning_and_behaviours(tiny):
   env, reset, step, make = tiny
-  pol = env.named_policies()
+  pol = baselines.named_policies(env)
   drive, yld = pol['drive'], pol['yield']
   assert isinstance(drive, hier.LowLevelPolicy) and isinstance(yld, hier.LowLevelPolicy)
   # The odometry's turn per action matches MJX over a circle (TURN_EFFICIENCY).
@@ -304,7 +304,7 @@ def test_threat_info_and_handcrafted_switcher(tiny):
   assert threat(1.4, -0.3, False)[0] == far   # on the other side, moving away
   assert threat(1.9, 0.0, True)[0] == far     # already in the strip: drive on
   low = ['drive', 'yield']
-  select = env.handcrafted_selector(low)
+  select = baselines.threat_selector(env, low)
   d = env.config.yield_distance
   pick = lambda v: int(select(None, {'threat_distance': jnp.float32(v)}, None))
   assert pick(d - 0.01) == 1 and pick(d + 0.01) == 0 and pick(far) == 0

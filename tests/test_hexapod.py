@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import mjxnav
-from mjxnav import cpg, hier
+from mjxnav import baselines, cpg, evaluation, hier
 from mjxnav._mjx import mujoco, mjx
 from mjxnav.envs import hexapod
 from mjxnav.envs.base import INFO_KEYS, MAX_FINITE_QVEL
@@ -286,12 +286,12 @@ def test_registry_and_config_errors(flat_env, terrain_env):
 
 
 def test_gaits_plug_into_the_meta_env(terrain_env):
-  named = terrain_env.named_policies()
+  named = baselines.named_policies(terrain_env)
   assert list(named) == ['fast', 'high']  # gait 0 = pi1, gait 1 = pi2
   meta = hier.MetaEnv(terrain_env, list(named.values()), n_steps=10)
   assert meta.share_state  # the oscillators carry over on a switch
   assert meta.num_actions == 2 and meta.episode_length == terrain_env.episode_length // 10
-  assert hier.load_low_level('high', terrain_env) == named['high']
+  assert evaluation.load_low_level('high', terrain_env) == named['high']
 
 
 def test_rgb_camera_sees_the_course_as_mujoco_renderer_does():
@@ -345,7 +345,7 @@ def test_meta_env_renders_once_per_meta_step_for_open_loop_gaits():
   """CPG gaits ignore the camera: a MetaEnv renders only at the meta-step's end, and
   gives exactly what rendering at every low-level step gives."""
   env = mjxnav.make('hexapod-terrain', obs='rgb', width=16, height=12, reset_noise=0.0)
-  gaits = list(env.named_policies().values())
+  gaits = list(baselines.named_policies(env).values())
   lazy = hier.MetaEnv(env, gaits, n_steps=3)
   eager = hier.MetaEnv(env, gaits, n_steps=3, lazy_obs=False)
   assert lazy.lazy_obs and not eager.lazy_obs

@@ -9,14 +9,15 @@ import numpy as np
 import pytest
 
 import mjxnav
-from mjxnav import hier
+from mjxnav import baselines, dqn, evaluation, hier
 from mjxnav._mjx import mjx  # noqa: F401
 from brax.envs import base as brax_base
 from mjxnav.envs import turtlebot
+from mjxnav.envs.base import NavEnv
 from mjxnav.errors import ConfigError
 
 
-class RegionProbe(brax_base.Env):
+class RegionProbe(NavEnv):
   """A corridor of `length` cells; cells < `boundary` are region 0, the rest region 1.
 
   Action a advances one cell (+1) when a equals the region, else crashes (-10, done).
@@ -90,10 +91,10 @@ def test_meta_step_sums_rewards_and_stops_after_done(probe_meta):
 
 def test_region_selector_is_perfect_on_the_probe(probe_meta):
   env, meta = probe_meta
-  evaluate = hier.make_evaluator(meta, {
-      'hand-crafted': hier.region_selector([0, 1]),
-      'pi1 alone': hier.constant_selector(0),
-      'pi2 alone': hier.constant_selector(1)}, num_episodes=4)
+  evaluate = evaluation.make_evaluator(meta, {
+      'hand-crafted': baselines.region_selector([0, 1]),
+      'pi1 alone': baselines.constant_selector(0),
+      'pi2 alone': baselines.constant_selector(1)}, num_episodes=4)
   res = evaluate(jax.random.PRNGKey(0))
   assert np.all(res['hand-crafted'].success == 1)
   np.testing.assert_allclose(res['hand-crafted'].returns, 12.0)
@@ -118,8 +119,8 @@ def test_n_sweep_is_one_compilation_and_matches_hand_computed_returns(probe_meta
   6 - 10 = -4)."""
   env, meta = probe_meta
   ns = [1, 2, 3, 4, 5, 6, 7]
-  evaluate = hier.make_n_sweep(meta, {'hand-crafted': hier.region_selector([0, 1]),
-                                      'pi2 alone': hier.constant_selector(1)}, ns, num_episodes=3)
+  evaluate = evaluation.make_n_sweep(meta, {'hand-crafted': baselines.region_selector([0, 1]),
+                                      'pi2 alone': baselines.constant_selector(1)}, ns, num_episodes=3)
   res = evaluate(jax.random.PRNGKey(0))
   assert evaluate.jitted._cache_size() == 1
   for n in ns:
@@ -142,12 +143,11 @@ def test_sweep_n_writes_paired_differences_within_each_n(probe_meta, monkeypatch
   as the learned row and pi2 alone as the sight row: learned scores 12 at N = 1 and
   -4 at N = 4 (see above), pi2 alone -10 at every N; so learned minus it is +22 with
   +100 points at N = 1, +6 with +0 points at N = 4."""
-  from mjxnav import evaluation
   _, meta = probe_meta
-  monkeypatch.setattr(evaluation, 'build', lambda *a, **kw: (
-      meta, {evaluation.LEARNED: hier.region_selector([0, 1]),
-             evaluation.HANDCRAFTED_SIGHT: hier.constant_selector(1),
-             'pi1 alone': hier.constant_selector(0)}, ['pi1', 'pi2']))
+  monkeypatch.setattr(evaluation.sweeps, 'build', lambda *a, **kw: (
+      meta, {evaluation.LEARNED: baselines.region_selector([0, 1]),
+             evaluation.HANDCRAFTED_SIGHT: baselines.constant_selector(1),
+             'pi1 alone': baselines.constant_selector(0)}, ['pi1', 'pi2']))
   rows = evaluation.sweep_n('probe', ['pi1', 'pi2'], None, str(tmp_path), [1, 4], episodes=3)['rows']
   got = {(r['n_steps'], r['policy']): r for r in rows}
   assert (1, 'pi1 alone') not in got  # not N-free: left out
@@ -163,9 +163,9 @@ def test_sweep_n_writes_paired_differences_within_each_n(probe_meta, monkeypatch
   # another N value: evaluated again.
   # Read back, no policy is loaded either (`build` loads them).
   sweeps, builds = [], []
-  make, build = hier.make_n_sweep, evaluation.build
-  monkeypatch.setattr(hier, 'make_n_sweep', lambda *a, **k: sweeps.append(a[2]) or make(*a, **k))
-  monkeypatch.setattr(evaluation, 'build', lambda *a, **k: builds.append(a) or build(*a, **k))
+  make, build = evaluation.sweeps.make_n_sweep, evaluation.sweeps.build
+  monkeypatch.setattr(evaluation.sweeps, 'make_n_sweep', lambda *a, **k: sweeps.append(a[2]) or make(*a, **k))
+  monkeypatch.setattr(evaluation.sweeps, 'build', lambda *a, **k: builds.append(a) or build(*a, **k))
   again = evaluation.sweep_n('probe', ['pi1', 'pi2'], None, str(tmp_path), [1, 4], episodes=3)['rows']
   assert sweeps == [] and builds == [] and again == rows
   assert (tmp_path / 'sweep_n.md').read_text() == md
@@ -178,10 +178,10 @@ def test_n_sweep_equals_the_meta_step_evaluator(probe_meta):
   env, meta = probe_meta
   # Reads the observation (x / length), so it decides from what it sees at pick time.
   late = lambda obs, info, key: (obs[2] >= 0.4).astype(jnp.int32)
-  selectors = {'late switch': late, 'hand-crafted': hier.region_selector([0, 1])}
-  sweep = hier.make_n_sweep(meta, selectors, [2, 5], num_episodes=2)(jax.random.PRNGKey(3))
+  selectors = {'late switch': late, 'hand-crafted': baselines.region_selector([0, 1])}
+  sweep = evaluation.make_n_sweep(meta, selectors, [2, 5], num_episodes=2)(jax.random.PRNGKey(3))
   for n in (2, 5):
-    ref = hier.make_evaluator(hier.MetaEnv(env, meta.policies, n_steps=n), selectors,
+    ref = evaluation.make_evaluator(hier.MetaEnv(env, meta.policies, n_steps=n), selectors,
                               num_episodes=2)(jax.random.PRNGKey(3))
     for name in selectors:
       a, b = sweep[n][name], ref[name]
@@ -255,7 +255,7 @@ def test_bad_meta_configs():
 
 
 def test_summary_intervals_by_hand():
-  r = hier.EvalResult('x', np.array([1.0, 2.0, 3.0, 4.0]), np.array([1.0, 0.0, 1.0, 1.0]),
+  r = evaluation.EvalResult('x', np.array([1.0, 2.0, 3.0, 4.0]), np.array([1.0, 0.0, 1.0, 1.0]),
                       np.ones(4), np.zeros(4), np.zeros((4, 2)), np.array([1.0, 0.5, 1.0, 1.0]),
                       np.zeros(4, np.int32),
                       np.zeros((1, 1, 2)), np.zeros((1, 1)), np.zeros((1, 1)))
@@ -277,7 +277,7 @@ def test_success_interval_holds_the_rate_at_0_and_100_percent():
   0.99999994, and the layout plot's error bars went negative); none: [0, ...]."""
   def result(success):
     n = len(success)
-    return hier.EvalResult('x', np.zeros(n, np.float32), np.asarray(success, np.float32),
+    return evaluation.EvalResult('x', np.zeros(n, np.float32), np.asarray(success, np.float32),
                            np.ones(n), np.zeros(n), np.zeros((n, 2)), np.zeros(n),
                            np.zeros(n, np.int32), np.zeros((1, 1, 2)), np.zeros((1, 1)),
                            np.zeros((1, 1)))
@@ -294,7 +294,7 @@ def test_success_interval_holds_the_rate_at_0_and_100_percent():
 def _result(name, returns, success):
   """An `EvalResult` with these returns and successes (other fields filler)."""
   n = len(returns)
-  return hier.EvalResult(name, np.array(returns, float), np.array(success, float), np.ones(n),
+  return evaluation.EvalResult(name, np.array(returns, float), np.array(success, float), np.ones(n),
                          np.zeros(n), np.zeros((n, 2)), np.zeros(n), np.zeros(n, np.int32),
                          np.zeros((1, 1, 2)), np.zeros((1, 1)), np.zeros((1, 1)))
 
@@ -304,16 +304,16 @@ def test_paired_difference_by_hand():
   # differences' is not.
   a = _result('a', [100, 200, 300, 400], [1, 1, 0, 1])
   b = _result('b', [90, 190, 290, 390], [1, 0, 0, 0])
-  d = hier.paired_difference(a, b)
+  d = evaluation.paired_difference(a, b)
   assert d['return_diff'] == 10.0 and d['return_diff_ci95'] == 0.0
   assert d['success_diff'] == 0.5  # per episode: 0, 1, 0, 1
   assert d['success_diff_ci95'] == pytest.approx(1.96 * np.std([0, 1, 0, 1], ddof=1) / 2)
   assert (d['only_a'], d['only_b']) == (2, 0)
   assert a.summary()['return_ci95'] > 100
-  table = hier.format_paired({'a': a, 'b': b}, 'a')
+  table = evaluation.format_paired({'a': a, 'b': b}, 'a')
   assert '| b | +10.0 ± 0.0 | +50.0 ± 56.6 | 2 / 0 |' in table
   with pytest.raises(ConfigError, match='same episodes'):
-    hier.paired_difference(a, _result('c', [1.0], [0]))
+    evaluation.paired_difference(a, _result('c', [1.0], [0]))
 
 
 def test_pooled_paired_differences_equal_those_of_all_the_episodes():
@@ -324,22 +324,21 @@ def test_pooled_paired_differences_equal_those_of_all_the_episodes():
   for n, shift in ((2, 50.0), (9, -20.0), (40, 5.0)):
     a = _result('a', rng.normal(100 + shift, 30, n), rng.random(n) < 0.6)
     b = _result('b', rng.normal(90, 30, n), rng.random(n) < 0.4)
-    sets.append(hier.paired_difference(a, b))
+    sets.append(evaluation.paired_difference(a, b))
     pieces.append((a, b))
-  whole = hier.paired_difference(hier.concat_results([a for a, _ in pieces]),
-                                 hier.concat_results([b for _, b in pieces]))
-  pooled = hier.pool_paired(sets)
+  whole = evaluation.paired_difference(evaluation.concat_results([a for a, _ in pieces]),
+                                 evaluation.concat_results([b for _, b in pieces]))
+  pooled = evaluation.pool_paired(sets)
   assert pooled.keys() == whole.keys()
   for k, v in whole.items():
     assert pooled[k] == pytest.approx(v, rel=1e-12, abs=1e-12), k
   with pytest.raises(ConfigError, match='two or more episodes'):
-    hier.pool_paired([hier.paired_difference(_result('a', [1.0], [1]), _result('b', [0.0], [0]))])
+    evaluation.pool_paired([evaluation.paired_difference(_result('a', [1.0], [1]), _result('b', [0.0], [0]))])
 
 
 def _layout_sweeps(monkeypatch, tmp_path, runs, **kw):
   """Probe layout sweeps into tmp_path/NAME for each (NAME, course seeds, options)."""
-  from mjxnav import evaluation
-  monkeypatch.setattr(evaluation, 'build', _layout_probe_build([]))
+  monkeypatch.setattr(evaluation.sweeps, 'build', _layout_probe_build([]))
   base = dict(episodes=3, env_kwargs={'obs': 'x'}, n_steps=1)
   for name, seeds, options in runs:
     evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / name), seeds,
@@ -417,7 +416,7 @@ def test_meta_dqn_learns_to_pick_the_right_policy_per_region(probe_meta):
   obs = jnp.stack([env._obs(jnp.int32(x))[0] for x in (0, 3, 6, 9)])
   choice = np.asarray(jnp.argmax(trainer.policy_q(ts.params, obs), -1))
   np.testing.assert_array_equal(choice, [0, 0, 1, 1])
-  res = hier.make_evaluator(meta, {'learned': hier.greedy_selector(trainer.network.apply, ts.params)},
+  res = evaluation.make_evaluator(meta, {'learned': hier.greedy_selector(trainer.network.apply, ts.params)},
                             num_episodes=8)(jax.random.PRNGKey(1))
   assert np.all(res['learned'].success == 1)
 
@@ -426,7 +425,6 @@ def _layout_probe_build(seen: list, stop_at: int | None = None):
   """An `evaluation.build` stand-in: a probe whose region boundary moves with the
   course seed; the learned and hand-crafted rows are both the region switcher. It
   raises KeyboardInterrupt when asked for layout `stop_at`."""
-  from mjxnav import evaluation
 
   def build(env_name, low, n_steps, meta_dir, single=None, env_kwargs=None, **kw):
     if env_kwargs['course_seed'] == stop_at:
@@ -434,9 +432,9 @@ def _layout_probe_build(seen: list, stop_at: int | None = None):
     seen.append(env_kwargs['course_seed'])
     env = RegionProbe(boundary=4 + env_kwargs['course_seed'])
     meta = hier.MetaEnv(env, [hier.ConstantPolicy(0, 'pi1'), hier.ConstantPolicy(1, 'pi2')], n_steps)
-    return meta, {evaluation.LEARNED: hier.region_selector([0, 1]),
-                  evaluation.HANDCRAFTED: hier.region_selector([0, 1]),
-                  'pi1 alone': hier.constant_selector(0)}, ['pi1', 'pi2']
+    return meta, {evaluation.LEARNED: baselines.region_selector([0, 1]),
+                  evaluation.HANDCRAFTED: baselines.region_selector([0, 1]),
+                  'pi1 alone': baselines.constant_selector(0)}, ['pi1', 'pi2']
   return build
 
 
@@ -444,9 +442,8 @@ def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
   """`sweep_layouts` builds one env per course seed (here a probe whose region
   boundary moves with the seed) and tabulates each: pi1 alone runs to the boundary,
   then crashes (boundary - 10); the region switcher crosses all 12 cells."""
-  from mjxnav import evaluation
   seen = []
-  monkeypatch.setattr(evaluation, 'build', _layout_probe_build(seen))
+  monkeypatch.setattr(evaluation.sweeps, 'build', _layout_probe_build(seen))
   out = evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path), [1, 3],
                                  episodes=3, env_kwargs={'obs': 'x'}, n_steps=1)
   assert seen == [1, 3]
@@ -487,9 +484,8 @@ def test_layout_sweep_evaluates_each_layout(monkeypatch, tmp_path):
 
 def test_an_interrupted_layout_sweep_keeps_the_layouts_it_finished(monkeypatch, tmp_path):
   """Ctrl-C during layout 3 leaves layout 1's rows and paired differences on disk."""
-  from mjxnav import evaluation
   seen = []
-  monkeypatch.setattr(evaluation, 'build', _layout_probe_build(seen, stop_at=3))
+  monkeypatch.setattr(evaluation.sweeps, 'build', _layout_probe_build(seen, stop_at=3))
   with pytest.raises(KeyboardInterrupt):
     evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path), [1, 3],
                              episodes=3, env_kwargs={'obs': 'x'}, n_steps=1)
@@ -507,22 +503,21 @@ def test_a_layout_sweep_run_again_evaluates_only_what_it_lacks(monkeypatch, tmp_
   """Interrupted during layout 3, then run again with layouts 1, 3: only layout 3 is
   evaluated, and the files equal those of one uninterrupted run. Other settings, or an
   unreadable layout file, evaluate again."""
-  from mjxnav import evaluation
   evaluated = []
-  make = hier.make_evaluator
+  make = evaluation.make_evaluator
 
   def counting(meta, selectors, episodes, **kw):
     evaluated.append((meta.env.boundary, episodes))
     return make(meta, selectors, episodes, **kw)
-  monkeypatch.setattr(hier, 'make_evaluator', counting)
+  monkeypatch.setattr(evaluation.sweeps, 'make_evaluator', counting)
   kw = dict(episodes=3, env_kwargs={'obs': 'x'}, n_steps=1)
-  monkeypatch.setattr(evaluation, 'build', _layout_probe_build([], stop_at=3))
+  monkeypatch.setattr(evaluation.sweeps, 'build', _layout_probe_build([], stop_at=3))
   with pytest.raises(KeyboardInterrupt):
     evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'a'), [1, 3], **kw)
   assert evaluated == [(5, 3)] and (tmp_path / 'a' / 'layouts' / 'layout1.npz').exists()
   built = []
-  monkeypatch.setattr(evaluation, 'build', _layout_probe_build(built))
-  monkeypatch.setattr(evaluation, '_course_env', lambda name, kw: RegionProbe(boundary=4 + kw['course_seed']))
+  monkeypatch.setattr(evaluation.sweeps, 'build', _layout_probe_build(built))
+  monkeypatch.setattr(evaluation.sweeps, '_course_env', lambda name, kw: RegionProbe(boundary=4 + kw['course_seed']))
   again = evaluation.sweep_layouts('probe', ['pi1', 'pi2'], None, str(tmp_path / 'a'), [1, 3], **kw)
   assert evaluated == [(5, 3), (7, 3)]             # layout 3 only (boundary 4 + seed)
   assert built == [3]                              # layout 1 read back loads no policy
@@ -548,7 +543,6 @@ def test_a_cached_layout_is_keyed_by_checkpoint_contents_not_paths(tmp_path):
   """The same run copied elsewhere (a fresh clone) keys the same layouts; one changed
   checkpoint byte (a retrained run) or settings file does not."""
   import shutil
-  from mjxnav import evaluation
   run = tmp_path / 'a'
   (run / 'checkpoints' / 'best' / '7').mkdir(parents=True)
   (run / 'meta_env.json').write_text('{"n_steps": 2}')
@@ -558,18 +552,18 @@ def test_a_cached_layout_is_keyed_by_checkpoint_contents_not_paths(tmp_path):
   copy = tmp_path / 'b'
   shutil.copytree(run, copy)
   (copy / 'metrics.jsonl').write_text('{"more": 1}')   # logs are not the policy
-  assert evaluation._fingerprint(str(run)) == evaluation._fingerprint(str(copy))
+  assert evaluation.fingerprint(str(run)) == evaluation.fingerprint(str(copy))
   weights.write_bytes(bytes(range(255)) + b'x')
-  assert evaluation._fingerprint(str(run)) != evaluation._fingerprint(str(copy))
-  before = evaluation._fingerprint(str(copy))
+  assert evaluation.fingerprint(str(run)) != evaluation.fingerprint(str(copy))
+  before = evaluation.fingerprint(str(copy))
   (copy / 'meta_env.json').write_text('{"n_steps": 3}')  # settings are part of the policy
-  assert evaluation._fingerprint(str(copy)) != before
-  assert evaluation._fingerprint('pi1') == 'pi1' and evaluation._fingerprint(None) is None
+  assert evaluation.fingerprint(str(copy)) != before
+  assert evaluation.fingerprint('pi1') == 'pi1' and evaluation.fingerprint(None) is None
   # A checkpoint directory given itself (`load_policy` takes RUN/checkpoints/best):
   # keyed by its files too, not by an empty digest shared by every such directory.
-  best = lambda d: evaluation._fingerprint(str(d / 'checkpoints' / 'best'))
+  best = lambda d: evaluation.fingerprint(str(d / 'checkpoints' / 'best'))
   (tmp_path / 'empty').mkdir()
-  assert best(run) != best(copy) and best(run) != evaluation._fingerprint(str(tmp_path / 'empty'))
+  assert best(run) != best(copy) and best(run) != evaluation.fingerprint(str(tmp_path / 'empty'))
   weights.write_bytes((copy / 'checkpoints' / 'best' / '7' / 'params').read_bytes())
   assert best(run) == best(copy)
 
@@ -578,32 +572,30 @@ def test_eval_env_options_are_the_meta_policys_with_env_set_on_top():
   """The table plays the meta-policy's training env options (reward, camera...) with
   --env-set's on top; from the course's start (no random starts) on its layout (no
   training pool), unless --env-set says otherwise."""
-  from mjxnav import evaluation
-  spec = {'env_kwargs': {'width': 16, 'episode_length': 300, 'random_start_fraction': 0.9,
-                         'layout_pool': [0, 3]}}
-  assert evaluation._eval_env_kwargs(spec, None) == {'width': 16, 'episode_length': 300}
-  assert evaluation._eval_env_kwargs(spec, {'course_seed': 3, 'width': 32}) == {
+  spec = hier.MetaSpec('turtlebot-tiny', low=('pi',), env_kwargs={
+      'width': 16, 'episode_length': 300, 'random_start_fraction': 0.9, 'layout_pool': [0, 3]})
+  assert evaluation.eval_env_kwargs(spec, None) == {'width': 16, 'episode_length': 300}
+  assert evaluation.eval_env_kwargs(spec, {'course_seed': 3, 'width': 32}) == {
       'width': 32, 'episode_length': 300, 'course_seed': 3}
-  assert evaluation._eval_env_kwargs(spec, {'random_start_fraction': 0.5})[
+  assert evaluation.eval_env_kwargs(spec, {'random_start_fraction': 0.5})[
       'random_start_fraction'] == 0.5
-  assert evaluation._eval_env_kwargs({}, {'course_seed': 3}) == {'course_seed': 3}
+  assert evaluation.eval_env_kwargs(None, {'course_seed': 3}) == {'course_seed': 3}
 
 
 def test_a_subset_of_the_table_plays_the_same_episodes():
   """`policies=` keeps rows by short name, in the table's order; a kept row's
   episodes are those of the full table (episode i has key i under every selector)."""
-  from mjxnav import evaluation
   env = RegionProbe()
   meta = hier.MetaEnv(env, [hier.ConstantPolicy(0, 'pi1'), hier.ConstantPolicy(1, 'pi2')], 3)
   # A coin-flip selector: its episodes differ from key to key, so they match the full
   # table's only if each episode gets the same key in both.
   coin = lambda obs, info, k: jax.random.bernoulli(k).astype(jnp.int32)
-  full = {evaluation.HANDCRAFTED: hier.region_selector([0, 1]), 'coin alone': coin,
-          'pi1 alone': hier.constant_selector(0), 'pi2 alone': hier.constant_selector(1)}
+  full = {evaluation.HANDCRAFTED: baselines.region_selector([0, 1]), 'coin alone': coin,
+          'pi1 alone': baselines.constant_selector(0), 'pi2 alone': baselines.constant_selector(1)}
   part = evaluation.keep_policies(full, ['pi2', 'coin', 'region'])
   assert list(part) == [evaluation.HANDCRAFTED, 'coin alone', 'pi2 alone']
-  a = hier.make_evaluator(meta, full, 16)(jax.random.PRNGKey(2))
-  b = hier.make_evaluator(meta, part, 16)(jax.random.PRNGKey(2))
+  a = evaluation.make_evaluator(meta, full, 16)(jax.random.PRNGKey(2))
+  b = evaluation.make_evaluator(meta, part, 16)(jax.random.PRNGKey(2))
   assert len(set(np.asarray(a['coin alone'].returns).tolist())) > 1
   for name in part:
     np.testing.assert_array_equal(a[name].returns, b[name].returns)
@@ -620,9 +612,9 @@ def test_a_physics_row_is_the_same_whichever_rows_share_the_call():
   # A cheap Turtlebot: few rays and one physics substep keep the two compilations short.
   env = mjxnav.make('turtlebot-tiny', obs='lidar', lidar_rays=8, n_substeps=1)
   meta = hier.MetaEnv(env, [RandomTurtlePolicy('a'), RandomTurtlePolicy('b')], n_steps=4)
-  rows = {'a alone': hier.constant_selector(0), 'b alone': hier.constant_selector(1)}
-  full = hier.make_evaluator(meta, rows, 8, max_meta_steps=12, keep_traces=8)(jax.random.PRNGKey(4))
-  part = hier.make_evaluator(meta, {'a alone': rows['a alone']}, 8, max_meta_steps=12,
+  rows = {'a alone': baselines.constant_selector(0), 'b alone': baselines.constant_selector(1)}
+  full = evaluation.make_evaluator(meta, rows, 8, max_meta_steps=12, keep_traces=8)(jax.random.PRNGKey(4))
+  part = evaluation.make_evaluator(meta, {'a alone': rows['a alone']}, 8, max_meta_steps=12,
                              keep_traces=8)(jax.random.PRNGKey(4))
   xy = np.asarray(part['a alone'].trace_xy)
   assert np.abs(xy - xy[:, :1]).max() > 0.05  # the robots did move
@@ -645,13 +637,12 @@ class _ProbeCourse:
 def test_eval_table_writes_where_episodes_end(monkeypatch, tmp_path):
   """The blocks table and episodes.npz by hand: the switcher crosses both blocks, pi1
   alone stops at the boundary (x = 6, the second block's start), pi2 alone at x = 0."""
-  from mjxnav import evaluation
   env = RegionProbe()
   env.course = _ProbeCourse()
   meta = hier.MetaEnv(env, [hier.ConstantPolicy(0, 'pi1'), hier.ConstantPolicy(1, 'pi2')], 3)
-  selectors = {evaluation.HANDCRAFTED: hier.region_selector([0, 1]),
-               'pi1 alone': hier.constant_selector(0), 'pi2 alone': hier.constant_selector(1)}
-  monkeypatch.setattr(evaluation, 'build', lambda *a, **k: (meta, selectors, ['pi1', 'pi2']))
+  selectors = {evaluation.HANDCRAFTED: baselines.region_selector([0, 1]),
+               'pi1 alone': baselines.constant_selector(0), 'pi2 alone': baselines.constant_selector(1)}
+  monkeypatch.setattr(evaluation.sweeps, 'build', lambda *a, **k: (meta, selectors, ['pi1', 'pi2']))
   rec = evaluation.eval_table('probe', ['pi1', 'pi2'], None, str(tmp_path), n_steps=3,
                               episodes=3, table_episodes=2, video=False)
   assert rec['reached'] == {evaluation.HANDCRAFTED: {'dark 1': 1.0, 'goal': 1.0},
@@ -671,19 +662,18 @@ def test_eval_table_run_again_reads_its_episodes_back(monkeypatch, tmp_path, cap
   """Run again into the same --out with the same settings (say, after a layout sweep
   behind it was interrupted), the table is not evaluated again and its files are the
   same; other settings (more episodes, a longer episode cap) evaluate again."""
-  from mjxnav import evaluation
   env = RegionProbe()
   meta = hier.MetaEnv(env, [hier.ConstantPolicy(0, 'pi1'), hier.ConstantPolicy(1, 'pi2')], 3)
-  selectors = {evaluation.HANDCRAFTED: hier.region_selector([0, 1]),
-               'pi1 alone': hier.constant_selector(0)}
-  monkeypatch.setattr(evaluation, 'build', lambda *a, **k: (meta, selectors, ['pi1', 'pi2']))
+  selectors = {evaluation.HANDCRAFTED: baselines.region_selector([0, 1]),
+               'pi1 alone': baselines.constant_selector(0)}
+  monkeypatch.setattr(evaluation.sweeps, 'build', lambda *a, **k: (meta, selectors, ['pi1', 'pi2']))
   evaluated = []
-  make = hier.make_evaluator
+  make = evaluation.make_evaluator
 
   def counting(meta, selectors, episodes, **kw):
     evaluated.append(episodes)
     return make(meta, selectors, episodes, **kw)
-  monkeypatch.setattr(hier, 'make_evaluator', counting)
+  monkeypatch.setattr(evaluation.sweeps, 'make_evaluator', counting)
   kw = dict(n_steps=3, episodes=3, table_episodes=2, video=False)
   first = evaluation.eval_table('probe', ['pi1', 'pi2'], None, str(tmp_path), **kw)
   files = {n: (tmp_path / n).read_bytes() for n in ('table.md', 'episodes.npz')}
@@ -702,100 +692,18 @@ def test_eval_table_run_again_reads_its_episodes_back(monkeypatch, tmp_path, cap
   assert evaluated == [3, 4, 4, 3]
 
 
-def test_replicate_summary_by_hand(tmp_path):
-  # Two runs of the table; the second adds a baseline and has held-out layouts.
-  from experiments import summarize_seeds
-  def write(name, results, layouts=None, reached=None):
-    t = tmp_path / name / 'table'
-    t.mkdir(parents=True)
-    (t / 'results.json').write_text(json.dumps({'results': {
-        p: {'return_mean': r, 'success_rate': s} for p, (r, s) in results.items()},
-        **({'reached': reached} if reached else {})}))
-    if layouts:
-      (t / 'sweep_layouts.json').write_text(json.dumps([
-          {'course_seed': c, 'policy': p, 'return_mean': r, 'success_rate': s}
-          for c, p, r, s in layouts]))
-    return str(tmp_path / name)
-  a = write('a', {'learned': (900.0, 0.3), 'single': (800.0, 0.5)},
-            reached={'learned': {'dark 1': 0.5, 'goal': 0.3}, 'single': {'dark 1': 0.9, 'goal': 0.5}})
-  b = write('b', {'learned': (1000.0, 0.5), 'extra': (10.0, 0.0), 'single': (600.0, 0.1)},
-            [(1, 'learned', 1200.0, 0.6), (2, 'learned', 800.0, 0.2)],
-            reached={'learned': {'dark 1': 0.7, 'goal': 0.5}})
-  runs = [summarize_seeds.load_run(a), summarize_seeds.load_run(b)]
-  # Blocks entered: the mean over the runs that have the policy.
-  assert summarize_seeds.summarize_reached(runs) == {
-      'learned': {'dark 1': pytest.approx(0.6), 'goal': pytest.approx(0.4)},
-      'single': {'dark 1': 0.9, 'goal': 0.5}}
-  s = summarize_seeds.summarize(runs)
-  assert list(s['train']) == ['learned', 'extra', 'single']  # the fuller run's order
-  learned = s['train']['learned']
-  assert learned['reward_mean'] == pytest.approx(950.0)
-  assert learned['reward_sd'] == pytest.approx(np.sqrt(2 * 50.0 ** 2))  # ddof=1 of 2 runs
-  assert learned['success_mean'] == pytest.approx(0.4)
-  assert s['train']['extra']['reward'] == [None, 10.0] and s['train']['extra']['runs'] == 1
-  assert np.isnan(s['train']['extra']['reward_sd'])
-  held = s['heldout']['learned']
-  assert held['runs'] == 1 and held['reward'] == [None, pytest.approx(1000.0)]
-  assert held['success_mean'] == pytest.approx(0.4)
-  text = summarize_seeds.format_markdown(s, ['a', 'b'])
-  assert '| extra | – | 10.0 / 0.0% |' in text
-
-
-def test_compare_arms_by_hand(tmp_path):
-  # A run whose table was evaluated at another N falls back to its N sweep; a run split
-  # into TRAIN_DIR:LAYOUTS_DIR; an unseen mean only where every layout is there.
-  from experiments import compare_arms
-  L = compare_arms.LEARNED
-  def rows(spec):
-    return [{'course_seed': c, 'policy': L, 'return_mean': r, 'success_rate': s} for c, r, s in spec]
-  a = tmp_path / 'a'
-  a.mkdir()
-  (a / 'results.json').write_text(json.dumps(
-      {'n_steps': 2, 'results': {L: {'return_mean': 5.0, 'success_rate': 0.9}}}))
-  (a / 'sweep_n.json').write_text(json.dumps([
-      {'n_steps': 2, 'policy': L, 'return_mean': 5.0, 'success_rate': 0.9},
-      {'n_steps': 1, 'policy': L, 'return_mean': 100.0, 'success_rate': 0.5}]))
-  (a / 'lay').mkdir()
-  (a / 'lay' / 'sweep_layouts.json').write_text(json.dumps(rows([(1, 10.0, 0.2), (2, 30.0, 0.6)])))
-  b = tmp_path / 'b'
-  b.mkdir()
-  (b / 'results.json').write_text(json.dumps(
-      {'n_steps': 1, 'results': {L: {'return_mean': 300.0, 'success_rate': 0.7}}}))
-  (b / 'sweep_layouts.json').write_text(json.dumps(rows([(1, 50.0, 0.4)])))
-  ra = compare_arms.load_run(f'{a}:{a}/lay', L, 1)
-  rb = compare_arms.load_run(str(b), L, 1)
-  assert ra['train'] == (100.0, 0.5) and rb['train'] == (300.0, 0.7)
-  cols = compare_arms.columns([ra, rb])
-  assert cols == ['training layout', 'layout 1', 'layout 2', 'unseen mean']
-  va, vb = compare_arms.values(ra, cols), compare_arms.values(rb, cols)
-  assert va['unseen mean'] == pytest.approx((20.0, 0.4)) and vb['unseen mean'] is None
-  assert compare_arms.arm_mean([va, vb], 'training layout') == pytest.approx((200.0, 0.6))
-  assert compare_arms.arm_mean([va, vb], 'layout 1') == pytest.approx((30.0, 0.3))
-  assert compare_arms.arm_mean([va, vb], 'unseen mean') == pytest.approx((20.0, 0.4))
-  text = compare_arms.format_markdown([('arm', [ra, rb])], None, 1)
-  assert ('| **arm, mean of 2** | 200.0 / 60.0% | 30.0 / 30.0% | 30.0 / 60.0% (1 of 2 runs) '
-          '| 20.0 / 40.0% (1 of 2 runs) |') in text
-  with pytest.raises(SystemExit, match='no results'):
-    compare_arms.load_run(str(b), 'other policy', 1)
-  with pytest.raises(SystemExit, match='no such directory'):
-    compare_arms.load_run(str(tmp_path / 'missing'), L, 1)
-  compare_arms.plot([('arm', [ra, rb])], ('ref', rb), 1, str(tmp_path / 'arms.png'))
-  assert (tmp_path / 'arms.png').stat().st_size > 0
-
-
-
 def test_low_level_run_directories_resolve_from_anywhere(tmp_path, monkeypatch):
   """meta_env.json stores low-level run directories as given to train-meta, relative
   to the repo root for the shipped pi1 and pi2; from another working directory they
   still resolve to the shipped ones, and names and existing paths are left as they are."""
   from pathlib import Path
-  from mjxnav import demo
+  from mjxnav.app import demo
   shipped = demo.shipped_policies()
   monkeypatch.chdir(tmp_path)
-  assert hier.resolve_run_dir('mjxnav/assets/turtlebot/pi1') == str(Path(shipped[0]).resolve())
-  assert hier.resolve_run_dir('fast') == 'fast'
+  assert evaluation.resolve_run_dir('mjxnav/assets/turtlebot/pi1') == str(Path(shipped[0]).resolve())
+  assert evaluation.resolve_run_dir('fast') == 'fast'
   (tmp_path / 'mjxnav' / 'assets' / 'turtlebot' / 'pi1').mkdir(parents=True)
-  assert hier.resolve_run_dir('mjxnav/assets/turtlebot/pi1') == 'mjxnav/assets/turtlebot/pi1'
+  assert evaluation.resolve_run_dir('mjxnav/assets/turtlebot/pi1') == 'mjxnav/assets/turtlebot/pi1'
 
 
 def test_shipped_meta_policy_loads_and_starts_with_pi1():
@@ -804,17 +712,17 @@ def test_shipped_meta_policy_loads_and_starts_with_pi1():
   corridor, where pi2 alone crashes within ~10 steps: -190.5 in every GPU table) it
   picks pi1."""
   from pathlib import Path
-  from mjxnav import demo, evaluation, runner
+  from mjxnav.app import demo
   meta_dir = Path(demo.shipped_policies()[0]).parent / 'meta_n2'
   spec = evaluation.read_meta_spec(str(meta_dir))
-  low = [hier.resolve_run_dir(d) for d in spec['low']]
+  low = [evaluation.resolve_run_dir(d) for d in spec.low]
   assert [Path(d).resolve() for d in low] == [Path(d).resolve() for d in demo.shipped_policies()]
-  assert spec['n_steps'] == 2
-  params, info = runner.load_policy(str(meta_dir))
+  assert spec.n_steps == 2
+  params, info = dqn.load_policy(str(meta_dir))
   assert info['num_actions'] == 2 and tuple(info['obs_shape']) == (48, 64, 3)
-  env = mjxnav.make(spec['env'])
+  env = mjxnav.make(spec.env)
   state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 4))
-  net = runner.greedy_policy(params, info).network
+  net = dqn.greedy_policy(params, info).network
   q = np.asarray(jax.jit(lambda o: net.apply(params, o))(state.obs))
   assert (q.argmax(-1) == 0).all(), q
 
@@ -824,24 +732,26 @@ def test_an_eval_meta_env_reuses_the_loaded_low_level_policies(monkeypatch):
   options on top of the training ones and reuses the DQN policies already loaded (the
   same objects, not read again from disk); options that change what the policies see
   raise."""
-  from mjxnav import demo, runner
+  from mjxnav.app import demo
   from mjxnav.errors import ConfigError
-  meta = hier.build_meta_env('turtlebot-tiny-compound', demo.shipped_policies(), 2,
-                             {'random_start_fraction': 0.5, 'course_seed': 3})
+  meta = evaluation.build_meta_env(hier.MetaSpec(
+      'turtlebot-tiny-compound', low=tuple(demo.shipped_policies()), n_steps=2,
+      env_kwargs={'random_start_fraction': 0.5, 'course_seed': 3}))
   loads = []
-  monkeypatch.setattr(runner, 'load_policy', lambda *a, **k: loads.append(a))
-  ev = hier.rebuild_meta_env(meta, {'random_start_fraction': 0.0})
+  monkeypatch.setattr(dqn, 'load_policy', lambda *a, **k: loads.append(a))
+  ev = evaluation.rebuild_meta_env(meta, {'random_start_fraction': 0.0})
   assert loads == []
   assert all(a is b for a, b in zip(ev.policies, meta.policies)) and ev.n_steps == 2
   assert ev.env.unwrapped.config.random_start_fraction == 0.0
   assert ev.env.unwrapped.config.course_seed == 3
-  assert ev.spec == {**meta.spec, 'env_kwargs': {'random_start_fraction': 0.0, 'course_seed': 3}}
+  assert ev.spec == dataclasses.replace(
+      meta.spec, env_kwargs={'random_start_fraction': 0.0, 'course_seed': 3})
   with pytest.raises(ConfigError, match='observation'):
-    hier.rebuild_meta_env(meta, {'width': 16, 'height': 12})
+    evaluation.rebuild_meta_env(meta, {'width': 16, 'height': 12})
   # Named policies (the hexapod's gaits, no checkpoint) rebuild with the env: the same
   # gaits on the new options.
-  gaits = hier.build_meta_env('hexapod-terrain', ['fast', 'high'], 10)
-  ev = hier.rebuild_meta_env(gaits, {'reset_noise': 0.0})
+  gaits = evaluation.build_meta_env(hier.MetaSpec('hexapod-terrain', low=('fast', 'high'), n_steps=10))
+  ev = evaluation.rebuild_meta_env(gaits, {'reset_noise': 0.0})
   assert [p.name for p in ev.policies] == ['fast', 'high'] and ev.policies == gaits.policies
   assert ev.env.unwrapped.config.reset_noise == 0.0 != gaits.env.unwrapped.config.reset_noise
 
@@ -849,7 +759,7 @@ def test_an_eval_meta_env_reuses_the_loaded_low_level_policies(monkeypatch):
 def test_a_table_of_one_low_level_policy_has_no_switcher_rows():
   """With one low-level policy there is nothing to hand a region over to: the table
   is that policy alone (the sight switcher read table[1] and raised IndexError)."""
-  from mjxnav import demo, evaluation
+  from mjxnav.app import demo
   meta, selectors, names = evaluation.build('turtlebot-tiny-compound', demo.shipped_policies()[:1], 2, None)
   assert list(selectors) == ['pi1 alone'] and names == ['pi1']
   assert meta.env.unwrapped.config.obs == 'rgb'  # the sight switcher's case

@@ -13,7 +13,8 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 import reliability_common as rc
-from mjxnav import cli, runner
+from mjxnav import cli, dqn
+from mjxnav.dqn import trainer
 
 
 def _by_path(tree):
@@ -44,25 +45,23 @@ def _assert_trees_equal(a, b):
 
 def test_same_seed_and_config_train_bit_identically(reference_run, tmp_path):
   ref, _, _ = reference_run
-  res = runner.train(rc.ENV, out_dir=tmp_path, overrides=rc.OVERRIDES, progress=False)
+  res = dqn.train(rc.ENV, rc.config(), tmp_path, progress=False)
   assert [rc.strip(r) for r in rc.metrics(tmp_path)[0]] == \
       [rc.strip(r) for r in rc.metrics(ref)[0]]
   saved = ocp.StandardCheckpointer().restore(
       (ref / 'checkpoints' / 'last' / str(rc.STEPS) / 'state').absolute())
-  assert set(saved) == set(runner._STATE_FIELDS + runner._REPLAY_FIELDS)
+  assert set(saved) == set(trainer.STATE_FIELDS + trainer.REPLAY_FIELDS)
   for field, tree in saved.items():
     _assert_same_by_path(tree, getattr(res.state, field))
-  assert res.best == runner.load_policy(ref)[1]['best']
+  assert res.best == dqn.load_policy(ref)[1]['best']
 
 
 def test_resume_without_replay_is_deterministic(tmp_path):
-  ov = rc.OVERRIDES + ['save_replay=false']
-  runner.train(rc.ENV, out_dir=tmp_path / 'a', progress=False,
-               overrides=[o for o in ov if not o.startswith('total_steps')] +
-               ['total_steps=1600'])
+  dqn.train(rc.ENV, rc.config('save_replay=false', 'total_steps=1600'), tmp_path / 'a',
+            progress=False)
   shutil.copytree(tmp_path / 'a', tmp_path / 'b')
-  a, b = (runner.train(rc.ENV, out_dir=tmp_path / d, resume=True, progress=False,
-                       overrides=[f'total_steps={rc.STEPS}']) for d in 'ab')
+  a, b = (dqn.train(rc.ENV, rc.resumed(tmp_path / d, total_steps=rc.STEPS), tmp_path / d,
+                    resume=True, progress=False) for d in 'ab')
   assert a.restored_step == b.restored_step == 1600
   _assert_trees_equal(a.state, b.state)
   assert [rc.strip(r) for r in rc.metrics(tmp_path / 'a')[0]] == \

@@ -285,26 +285,26 @@ def test_a_meta_run_aborted_in_training_keeps_its_spec(dirs, tmp_path, monkeypat
   """train-meta writes meta_env.json before training: a run aborted mid-way (a second
   Ctrl-C, SIGKILL) can still be evaluated and resumed. An existing spec is left alone
   until training succeeds."""
-  from mjxnav import evaluation, runner
+  from mjxnav import dqn, evaluation
 
   def abort(*a, **k):
     raise KeyboardInterrupt
-  monkeypatch.setattr(runner, 'train', abort)
+  monkeypatch.setattr(dqn, 'train', abort)
   out = tmp_path / 'meta'
   argv = ['train-meta', '--env', 'probe-obs-action', '--low', str(dirs['run']), str(dirs['run']),
           '--n-steps', '3', '--out', str(out), '--no-progress']
   assert cli.main(argv) == 130
   spec = evaluation.read_meta_spec(out)
-  assert spec['low'] == [str(dirs['run'])] * 2 and spec['n_steps'] == 3
+  assert spec.low == (str(dirs['run']),) * 2 and spec.n_steps == 3
   capfd.readouterr()
   # A resume at another N is refused against the spec, before any training.
   assert cli.main(argv[:-4] + ['2', '--out', str(out), '--resume']) == 2
   _check_one_line('train-meta', capfd.readouterr().err,
                   r'was trained with --low .* --n-steps 3; resume with the same')
-  assert evaluation.read_meta_spec(out)['n_steps'] == 3
+  assert evaluation.read_meta_spec(out).n_steps == 3
   # ... and so is one with other env options than the spec's (here, none given).
   spec_path = out / 'meta_env.json'
-  spec_path.write_text(json.dumps({**spec, 'env_kwargs': {'duration': [2, 1]}}))
+  spec_path.write_text(json.dumps({**spec.to_json(), 'env_kwargs': {'duration': [2, 1]}}))
   assert cli.main(argv + ['--resume']) == 2
   _check_one_line('train-meta', capfd.readouterr().err,
                   r"was trained with env options \{'duration': \[2, 1\]\} \(--env-set\); "

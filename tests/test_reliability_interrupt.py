@@ -22,6 +22,7 @@ import time
 import numpy as np
 import pytest
 
+from mjxnav import dqn
 import reliability_common as rc
 
 TRIALS = int(os.environ.get('MJXNAV_TRIALS', '5'))
@@ -119,9 +120,8 @@ def _check_resume_line(log, before):
 def test_kill_and_resume_trials(reference_run, tmp_path):
   ref_out, ref_seconds, _ = reference_run
   ref_recs = [rc.strip(r) for r in rc.metrics(ref_out)[0]]
-  from mjxnav import runner
-  ref_params, ref_meta = runner.load_policy(ref_out, which='last')
-  ref_best = runner.load_policy(ref_out)[1]
+  ref_params, ref_meta = dqn.load_policy(ref_out, which='last')
+  ref_best = dqn.load_policy(ref_out)[1]
   rng = np.random.default_rng(20240601)
   tally = collections.Counter()
   for trial in range(TRIALS):
@@ -155,13 +155,13 @@ def test_kill_and_resume_trials(reference_run, tmp_path):
     recs, cut = rc.metrics(out)
     assert not cut and [r['env_steps'] for r in recs] == list(range(rc.CHUNK, rc.STEPS + 1, rc.CHUNK))
     rc.restore_all(out)
-    params, meta = runner.load_policy(out, which='last')
+    params, meta = dqn.load_policy(out, which='last')
     assert meta['env_steps'] == rc.STEPS
     if replay:
       assert [rc.strip(r) for r in recs] == ref_recs, f'trial {trial}'
       for a, b in zip(_leaves(params), _leaves(ref_params)):
         np.testing.assert_array_equal(a, b)
-      assert runner.load_policy(out)[1]['best'] == ref_best['best']
+      assert dqn.load_policy(out)[1]['best'] == ref_best['best']
       tally['bit_identical_to_uninterrupted'] += 1
     tally['trials'] += 1
     shutil.rmtree(out)
@@ -183,16 +183,15 @@ def test_resume_after_a_kill_between_a_best_save_and_a_last_save(tmp_path):
   checkpoint newer than the restored step. The rerun reaches that step again; it
   used to save the same step again and die of orbax's StepAlreadyExistsError, on
   every resume."""
-  from mjxnav import runner
-  ov = rc.OVERRIDES + ['keep_checkpoints=100']  # keeps every `last` save
-  ref = runner.train(rc.ENV, out_dir=tmp_path / 'ref', overrides=ov, progress=False)
+  ref = dqn.train(rc.ENV, rc.config('keep_checkpoints=100'), tmp_path / 'ref',  # every save kept
+                  progress=False)
   out = tmp_path / 'run'
   shutil.copytree(tmp_path / 'ref', out)
   best_step = ref.best['env_steps']
   for step in rc.finished_steps(out / 'checkpoints' / 'last'):
     if step >= best_step:  # killed inside the `last` save of the best chunk
       shutil.rmtree(out / 'checkpoints' / 'last' / str(step))
-  res = runner.train(rc.ENV, out_dir=out, resume=True, progress=False)
+  res = dqn.train(rc.ENV, out_dir=out, resume=True, progress=False)
   assert res.restored_step == best_step - rc.CHUNK and res.env_steps == rc.STEPS
   assert res.best == ref.best
   assert rc.finished_steps(out / 'checkpoints' / 'best') == [best_step]

@@ -1,5 +1,6 @@
 """The host loop: logs, checkpoints, exact resume, signals, policy loading."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -11,16 +12,26 @@ import numpy as np
 import pytest
 
 import mjxnav
-from mjxnav import runner
+from mjxnav import dqn
+from mjxnav.dqn import runner
 from mjxnav.errors import CheckpointError, ConfigError
 from mjxnav.hier import LowLevelPolicy
 
 ENV = 'probe-obs-action'
 # 16 envs x 50 iterations = 800 env steps per chunk.
-OV = ['num_envs=16', 'iterations_per_chunk=50', 'replay_size=2000', 'burn_in=200',
-      'batch_size=32', 'updates_per_iteration=2', 'target_update_period=30',
-      'learning_rate=1e-3', 'epsilon_decay_steps=1000', 'mlp_features=16', 'hidden=16',
-      'episode_length=5', 'eval_every=800', 'eval_episodes=16', 'checkpoint_every=1600']
+OV = dict(num_envs=16, iterations_per_chunk=50, replay_size=2000, burn_in=200,
+          batch_size=32, updates_per_iteration=2, target_update_period=30,
+          learning_rate=1e-3, epsilon_decay_steps=1000, mlp_features=(16,), hidden=16,
+          episode_length=5, eval_every=800, eval_episodes=16, checkpoint_every=1600)
+
+
+def cfg(**changes) -> dqn.DQNConfig:
+  return dqn.DQNConfig(**{**OV, **changes})
+
+
+def resumed(out, **changes) -> dqn.DQNConfig:
+  """The saved config of run `out` with `changes` (only RESUMABLE_FIELDS may change)."""
+  return dataclasses.replace(runner.saved_config(out), **changes)
 
 
 def _lines(path):
@@ -41,9 +52,7 @@ def _equal_trees(a, b):
 def straight(tmp_path_factory):
   """An uninterrupted 3,200-step run with the replay saved."""
   out = tmp_path_factory.mktemp('straight')
-  res = runner.train(ENV, out_dir=out, overrides=OV + ['total_steps=3200',
-                                                       'save_replay=true'],
-                     progress=False)
+  res = dqn.train(ENV, cfg(total_steps=3200, save_replay=True), out, progress=False)
   return out, res
 
 
@@ -61,12 +70,10 @@ def test_run_directory_logs_and_checkpoints(straight):
 
 def test_resume_is_bit_identical_with_saved_replay(straight, tmp_path):
   out_a, a = straight
-  b1 = runner.train(ENV, out_dir=tmp_path, overrides=OV + ['total_steps=1600',
-                                                           'save_replay=true'],
-                    progress=False)
+  b1 = dqn.train(ENV, cfg(total_steps=1600, save_replay=True), tmp_path, progress=False)
   assert b1.env_steps == 1600
-  b = runner.train(ENV, out_dir=tmp_path, resume=True, overrides=['total_steps=3200'],
-                   progress=False)
+  b = dqn.train(ENV, resumed(tmp_path, total_steps=3200), tmp_path, resume=True,
+                progress=False)
   assert b.env_steps == 3200
   assert _equal_trees(a.state, b.state)  # params, target, optimizer, buffer, envs, key
   assert [_strip(r) for r in _lines(out_a)] == [_strip(r) for r in _lines(tmp_path)]
@@ -98,23 +105,22 @@ def test_signal_finishes_the_chunk_saves_and_resume_continues(tmp_path):
     if record['env_steps'] == 800:
       os.kill(os.getpid(), signal.SIGINT)
 
-  ov = OV + ['total_steps=2400', 'checkpoint_every=100000']
   before = signal.getsignal(signal.SIGINT)
-  res = runner.train(ENV, out_dir=tmp_path, overrides=ov, progress=False,
-                     callback=interrupt)
+  res = dqn.train(ENV, cfg(total_steps=2400, checkpoint_every=100000), tmp_path,
+                  progress=False, callback=interrupt)
   assert res.interrupted and res.env_steps == 800
   assert signal.getsignal(signal.SIGINT) is before  # handler restored
-  params, meta = runner.load_policy(tmp_path, which='last')
+  params, meta = dqn.load_policy(tmp_path, which='last')
   assert meta['env_steps'] == 800
   assert _equal_trees(params, res.state.params)
-  res2 = runner.train(ENV, out_dir=tmp_path, resume=True, progress=False)
+  res2 = dqn.train(ENV, out_dir=tmp_path, resume=True, progress=False)
   assert res2.env_steps == 2400 and not res2.interrupted
   assert [r['env_steps'] for r in _lines(tmp_path)] == [800, 1600, 2400]
 
 
 def test_resume_without_replay_burns_in_again_and_truncates_metrics(tmp_path):
-  ov = OV + ['total_steps=1600', 'burn_in=800', 'checkpoint_every=800']
-  first = runner.train(ENV, out_dir=tmp_path, overrides=ov, progress=False)
+  first = dqn.train(ENV, cfg(total_steps=1600, burn_in=800, checkpoint_every=800), tmp_path,
+                    progress=False)
   # Simulate a crash after the last checkpoint: a logged chunk beyond it, a line cut
   # mid-write, and an unfinished orbax save (a temporary directory).
   with open(tmp_path / 'metrics.jsonl', 'a') as f:
@@ -122,8 +128,8 @@ def test_resume_without_replay_burns_in_again_and_truncates_metrics(tmp_path):
   last = tmp_path / 'checkpoints' / 'last'
   shutil.copytree(last / '1600', last / '2400.orbax-checkpoint-tmp-1234')
   (last / '2400.orbax-checkpoint-tmp-1234' / 'commit_success.txt').unlink(missing_ok=True)
-  res = runner.train(ENV, out_dir=tmp_path, resume=True, overrides=['total_steps=3200'],
-                     progress=False)
+  res = dqn.train(ENV, resumed(tmp_path, total_steps=3200), tmp_path, resume=True,
+                  progress=False)
   lines = _lines(tmp_path)
   assert [r['env_steps'] for r in lines] == [800, 1600, 2400, 3200]
   # Restored params/counters, but an empty buffer: the first chunk after resuming
@@ -137,75 +143,78 @@ def test_resume_without_replay_burns_in_again_and_truncates_metrics(tmp_path):
 def test_resume_guards(straight, tmp_path):
   out, _ = straight
   with pytest.raises(ConfigError, match='resume'):
-    runner.train(ENV, out_dir=out, overrides=OV + ['total_steps=3200'], progress=False)
+    dqn.train(ENV, cfg(total_steps=3200), out, progress=False)
+  saved = runner.saved_config(out)
   with pytest.raises(ConfigError, match='num_envs'):
-    runner.resolve_config(out, True, overrides=['num_envs=32'])
-  assert runner.resolve_config(out, True, overrides=['total_steps=9600']).total_steps == 9600
+    runner.check_resumable(saved, dataclasses.replace(saved, num_envs=32))
+  runner.check_resumable(saved, dataclasses.replace(saved, total_steps=9600))
   shutil.copytree(out, tmp_path / 'run')
   with pytest.raises(CheckpointError, match='probe-action-reward'):
-    runner.train('probe-action-reward', out_dir=tmp_path / 'run', resume=True,
-                 overrides=['total_steps=4000'], progress=False)
+    dqn.train('probe-action-reward', resumed(out, total_steps=4000), tmp_path / 'run',
+              resume=True, progress=False)
 
 
 def test_load_policy_and_greedy_policy(straight):
   out, res = straight
-  params, meta = runner.load_policy(out)
+  params, meta = dqn.load_policy(out)
   assert meta['env_name'] == ENV and meta['num_actions'] == 2
   assert meta['obs_shape'] == [1] and meta['obs_dtype'] == 'float32'
   assert meta['checkpoint'].endswith(f"best/{res.best['env_steps']}")
   env = mjxnav.make(ENV)
-  runner.check_compatible(meta, env)
-  policy = runner.greedy_policy(params, meta)
+  dqn.check_compatible(meta, env)
+  policy = dqn.greedy_policy(params, meta)
   assert isinstance(policy, LowLevelPolicy)
   act = jax.jit(policy.act)
   obs = jnp.array([1.0])
   a, pstate = act(policy.init(jax.random.PRNGKey(0)), obs, jax.random.PRNGKey(1))
   assert a.dtype == jnp.int32 and a.shape == () and pstate == ()
-  q = runner.greedy_policy(params, meta).q_values(obs)
+  q = dqn.greedy_policy(params, meta).q_values(obs)
   assert int(a) == int(jnp.argmax(q))
-  ev1 = runner.evaluate_policy(ENV, out, 32, seed=3)
-  ev2 = runner.evaluate_policy(ENV, out, 32, seed=3)
+  ev1 = dqn.evaluate_policy(env, out, 32, seed=3)
+  ev2 = dqn.evaluate_policy(env, out, 32, seed=3)
   assert ev1 == ev2 and 0.0 <= ev1['success_rate'] <= 1.0
 
 
-def test_eval_time_limit_argument_then_env_override_then_training(straight, monkeypatch):
-  """`mjxnav eval --env-set episode_length=N` sets the evaluation's time limit."""
+def test_eval_time_limit_argument_then_env_option_then_training(straight, monkeypatch):
+  """`mjxnav eval --env-set episode_length=N` (the env's own limit) sets the
+  evaluation's time limit, an explicit argument wins, else the training's."""
+  from mjxnav.dqn import policy
   out, _ = straight
   limits = []
-  real_evaluate = runner.dqn.make_evaluate
+  real_evaluate = policy.make_evaluate
   def spy(env, apply_fn, episode_length, *args, **kwargs):
     limits.append(episode_length)
     return real_evaluate(env, apply_fn, episode_length, *args, **kwargs)
-  monkeypatch.setattr(runner.dqn, 'make_evaluate', spy)
-  # The probe has no time-limit option of its own: give it the env without the override.
-  real_make = runner._make_env
-  monkeypatch.setattr(runner, '_make_env', lambda env, kwargs: real_make(env, None))
-  runner.evaluate_policy(ENV, out, 4)                                       # trained: 5
-  runner.evaluate_policy(ENV, out, 4, env_kwargs={'episode_length': 9})
-  runner.evaluate_policy(ENV, out, 4, episode_length=3, env_kwargs={'episode_length': 9})
+  monkeypatch.setattr(policy, 'make_evaluate', spy)
+  env = mjxnav.make(ENV)
+  own = mjxnav.make(ENV)
+  own.config = type('C', (), {'episode_length': 9})()  # an env whose config sets a limit
+  dqn.evaluate_policy(env, out, 4)                                       # trained: 5
+  dqn.evaluate_policy(own, out, 4)
+  dqn.evaluate_policy(own, out, 4, episode_length=3)
   assert limits == [5, 9, 3]
 
 
 def test_load_policy_errors(straight, tmp_path):
   out, _ = straight
   with pytest.raises(CheckpointError, match='no checkpoint directory'):
-    runner.load_policy(tmp_path / 'nope')
+    dqn.load_policy(tmp_path / 'nope')
   (tmp_path / 'empty').mkdir()
   with pytest.raises(CheckpointError, match='no finished checkpoint'):
-    runner.load_policy(tmp_path / 'empty')
+    dqn.load_policy(tmp_path / 'empty')
   bad = tmp_path / 'corrupt'
   shutil.copytree(out, bad)
   for d in (bad / 'checkpoints').glob('*/*/params'):
     for f in d.rglob('*'):
       if f.is_file():
         f.write_bytes(b'garbage')
-  with pytest.raises(CheckpointError, match='corrupt'):
-    runner.load_policy(bad)
-  _, meta = runner.load_policy(out)
+  with pytest.raises(CheckpointError, match='no checkpoint reads'):
+    dqn.load_policy(bad)
+  _, meta = dqn.load_policy(out)
   with pytest.raises(CheckpointError, match='actions'):
-    runner.check_compatible(meta, mjxnav.make('probe-pixel-corridor'))
+    dqn.check_compatible(meta, mjxnav.make('probe-pixel-corridor'))
   with pytest.raises(CheckpointError, match='obs'):
-    runner.evaluate_policy('probe-constant', out, 4)
+    dqn.evaluate_policy(mjxnav.make('probe-constant'), out, 4)
 
 
 def test_best_by_ranks_success_first_or_return_first():
@@ -223,23 +232,22 @@ def test_best_by_ranks_success_first_or_return_first():
 
 
 def test_eval_env_kwargs_are_recorded_and_checked(tmp_path, monkeypatch):
-  from mjxnav import dqn
-  make_train, seen = dqn.make_train, {}
-  def spy(env, cfg, mesh=None, eval_env=None):
+  make_train, seen = runner.make_train, {}
+  def spy(env, config, mesh=None, eval_env=None):
     seen['eval_duration'] = getattr(eval_env, 'duration', None)
-    return make_train(env, cfg, mesh, eval_env=eval_env)
-  monkeypatch.setattr(dqn, 'make_train', spy)
+    return make_train(env, config, mesh, eval_env=eval_env)
+  monkeypatch.setattr(runner, 'make_train', spy)
   with pytest.raises(ConfigError, match='not both'):
-    runner.train(ENV, out_dir=tmp_path / 'a', eval_env=mjxnav.make(ENV),
-                 eval_env_kwargs={'duration': (1, 1)}, overrides=OV, progress=False)
+    dqn.train(ENV, cfg(), tmp_path / 'a', eval_env=mjxnav.make(ENV),
+              eval_env_kwargs={'duration': (1, 1)}, progress=False)
   with pytest.raises(ConfigError, match='only to an env given by name'):
-    runner.train(mjxnav.make('probe-discount'), out_dir=tmp_path / 'b',
-                 eval_env_kwargs={'duration': (1, 1)}, overrides=OV, progress=False)
-  runner.train('probe-discount', out_dir=tmp_path / 'c', env_kwargs={'duration': (3, 1)},
-               eval_env_kwargs={'duration': (2, 1)}, overrides=OV + ['total_steps=800'],
-               progress=False)
+    dqn.train(mjxnav.make('probe-discount'), cfg(), tmp_path / 'b',
+              eval_env_kwargs={'duration': (1, 1)}, progress=False)
+  dqn.train('probe-discount', cfg(total_steps=800), tmp_path / 'c',
+            env_kwargs={'duration': (3, 1)}, eval_env_kwargs={'duration': (2, 1)},
+            progress=False)
   assert seen['eval_duration'] == (2, 1)   # the evaluations play the overridden env
-  _, meta = runner.load_policy(tmp_path / 'c')
+  _, meta = dqn.load_policy(tmp_path / 'c')
   assert meta['env_kwargs'] == {'duration': [3, 1]}
   assert meta['eval_env_kwargs'] == {'duration': [2, 1]}
   # Resumed with other env options it would be another run: refused, before any step.
@@ -247,29 +255,27 @@ def test_eval_env_kwargs_are_recorded_and_checked(tmp_path, monkeypatch):
              {'env_kwargs': {'duration': (3, 1)}},
              {'env_kwargs': {'duration': (3, 1)}, 'eval_env_kwargs': {'duration': (1, 1)}}):
     with pytest.raises(ConfigError, match='trained with env options'):
-      runner.train('probe-discount', out_dir=tmp_path / 'c', resume=True, progress=False,
-                   overrides=OV + ['total_steps=1600'], **kw)
+      dqn.train('probe-discount', resumed(tmp_path / 'c', total_steps=1600), tmp_path / 'c',
+                resume=True, progress=False, **kw)
   with pytest.raises(ConfigError, match="'best' or 'last'"):
-    runner.load_policy(tmp_path / 'c', which='lst')
+    dqn.load_policy(tmp_path / 'c', which='lst')
 
 
 def test_several_seeds_run_and_load_the_best_seed(tmp_path):
-  res = runner.train(ENV, out_dir=tmp_path, overrides=OV + ['total_steps=800',
-                                                           'num_seeds=2'],
-                     progress=False)
+  res = dqn.train(ENV, cfg(total_steps=800, num_seeds=2), tmp_path, progress=False)
   rec = _lines(tmp_path)[-1]
   assert len(rec['eval/success_per_seed']) == 2
-  params, meta = runner.load_policy(tmp_path)
+  params, meta = dqn.load_policy(tmp_path)
   assert meta['seed_index'] == res.best['seed']
   single = jax.tree.map(lambda x: x[meta['seed_index']], res.state.params)
   assert _equal_trees(params, single)
-  runner.greedy_policy(params, meta).act((), jnp.zeros(1), jax.random.PRNGKey(0))
+  dqn.greedy_policy(params, meta).act((), jnp.zeros(1), jax.random.PRNGKey(0))
 
 
 def test_plot_draws_the_logged_curves_and_names_bad_input(straight, tmp_path):
   from mjxnav import cli, viz
   out, _ = straight
-  rows = runner.read_metrics(out)
+  rows = dqn.read_metrics(out)
   fig = viz.learning_curves([('a', rows)], ['eval/success_rate', 'train/loss'])
   (line,) = fig.axes[0].lines
   np.testing.assert_array_equal(line.get_xdata(), [r['env_steps'] for r in rows])
@@ -279,7 +285,7 @@ def test_plot_draws_the_logged_curves_and_names_bad_input(straight, tmp_path):
   cut.mkdir()
   text = (out / 'metrics.jsonl').read_text()
   (cut / 'metrics.jsonl').write_text(text + text.splitlines()[0][:20])
-  assert len(runner.read_metrics(cut)) == len(rows)
+  assert len(dqn.read_metrics(cut)) == len(rows)
   png = tmp_path / 'curves.png'
   assert cli.main(['plot', str(out), str(cut), '--out', str(png)]) == 0
   assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mjxnav import baselines, dqn, evaluation, hier
 ROOT = Path(__file__).resolve().parents[1]
 ENV = 'probe-obs-action'
 # Like tests/test_runner.py's run (16 envs x 50 iterations = 800 env steps per chunk).
@@ -40,6 +41,18 @@ OV = ['num_envs=16', 'iterations_per_chunk=50', 'replay_size=2000', 'burn_in=200
       'learning_rate=1e-3', 'epsilon_decay_steps=1000', 'mlp_features=16', 'hidden=16',
       'episode_length=5', 'eval_every=800', 'eval_episodes=16', 'checkpoint_every=1600']
 RUN = OV + ['total_steps=2400', 'save_replay=true']
+
+
+def _cfg(*extra):
+  """The DQNConfig the CLI builds from `--set` of OV (and `extra`)."""
+  from mjxnav import config as config_lib
+  return config_lib.apply_overrides(dqn.DQNConfig(), OV + list(extra))
+
+
+def _resumed(out, **changes):
+  import dataclasses
+  from mjxnav.dqn import runner
+  return dataclasses.replace(runner.saved_config(out), **changes)
 # A learner of the probe: chunk 1 (50 iterations) is all burn-in, then 6 x 100 updates.
 PROBE = dict(total_steps=10**6, num_envs=32, iterations_per_chunk=50, replay_size=3200,
              burn_in=32 * 51, batch_size=64, updates_per_iteration=2,
@@ -191,7 +204,6 @@ def test_two_process_distributed_run_matches_one_process(four_device_run, tmp_pa
   """2 processes x 2 CPU devices = the 4 devices of the single-process reference run:
   the same sharding, keys and sums, so the same params (up to summation order)."""
   import jax
-  from mjxnav import runner
   ref_dir, _ = four_device_run
   out = tmp_path / 'run'
   res = _launch([_train_argv(out, RUN)] * 2, devices_each=2, cwd=ROOT, timeout=240)
@@ -206,14 +218,13 @@ def test_two_process_distributed_run_matches_one_process(four_device_run, tmp_pa
     assert a['eval/success_rate'] == b['eval/success_rate']
     np.testing.assert_allclose(a['train/loss'], b['train/loss'], rtol=1e-3, atol=1e-6)
   # Checkpoints (orbax, both processes' shards) restore onto this process' 1 device.
-  got, meta = runner.load_policy(out, which='last')
-  want, _ = runner.load_policy(ref_dir / 'straight', which='last')
+  got, meta = dqn.load_policy(out, which='last')
+  want, _ = dqn.load_policy(ref_dir / 'straight', which='last')
   assert meta['num_processes'] == 2 and meta['num_devices'] == 4
   for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-5)
   # ... and so does the whole state with the replay: resuming learns at once.
-  resumed = runner.train(ENV, out_dir=out, resume=True, overrides=['total_steps=3200'],
-                         progress=False)
+  resumed = dqn.train(ENV, _resumed(out, total_steps=3200), out, resume=True, progress=False)
   assert resumed.env_steps == 3200
   assert json.loads((out / 'metrics.jsonl').read_text().splitlines()[-1])[
       'train/learning_frac'] == 1.0
@@ -332,14 +343,14 @@ def _worker_devices(out: Path):
               net.apply, 1.0)[0][0] for i in range(4)]
   assert abs(float(np.mean(per)) - float(want[0][0])) > 1e-3
 
-  # hier.make_evaluator sweeps shard their episodes too: the same episodes.
+  # evaluation.make_evaluator sweeps shard their episodes too: the same episodes.
   sys.path.insert(0, str(ROOT / 'tests'))
   from test_hier import RegionProbe
   meta = hier.MetaEnv(RegionProbe(), [hier.ConstantPolicy(0, 'pi1'),
                                       hier.ConstantPolicy(1, 'pi2')], n_steps=3)
   selectors = {'random': lambda o, info, key: jax.random.randint(key, (), 0, 2),
-               'hand-crafted': hier.region_selector([0, 1])}
-  sweeps = [hier.make_evaluator(meta, selectors, num_episodes=10, keep_traces=3,
+               'hand-crafted': baselines.region_selector([0, 1])}
+  sweeps = [evaluation.make_evaluator(meta, selectors, num_episodes=10, keep_traces=3,
                                 mesh=distributed.make_mesh(n))(jax.random.PRNGKey(4))
             for n in (1, 4)]
   for name in selectors:
@@ -350,7 +361,7 @@ def _worker_devices(out: Path):
   assert sweeps[0]['random'].returns.shape == (10,)
   assert len(set(sweeps[0]['random'].returns.tolist())) > 1
   # ... and so do the N sweeps.
-  nsweeps = [hier.make_n_sweep(meta, selectors, [2, 4], num_episodes=10, keep_traces=3,
+  nsweeps = [evaluation.make_n_sweep(meta, selectors, [2, 4], num_episodes=10, keep_traces=3,
                                mesh=distributed.make_mesh(n))(jax.random.PRNGKey(4))
              for n in (1, 4)]
   for n_steps in (2, 4):
@@ -361,7 +372,7 @@ def _worker_devices(out: Path):
   assert len(set(nsweeps[0][4]['random'].returns.tolist())) > 1
   # More traces asked for than there are episodes, 3 episodes over 2 devices (one
   # padding slot): the traces are the 3 episodes', none of the padding's.
-  few = [hier.make_evaluator(meta, selectors, num_episodes=3, keep_traces=4,
+  few = [evaluation.make_evaluator(meta, selectors, num_episodes=3, keep_traces=4,
                              mesh=distributed.make_mesh(n))(jax.random.PRNGKey(4)) for n in (1, 2)]
   for name in selectors:
     assert few[1][name].trace_xy.shape[0] == 3, name
@@ -372,24 +383,23 @@ def _worker_devices(out: Path):
 def _worker_runner(out: Path):
   import jax
   from jax.sharding import PartitionSpec as P
-  from mjxnav import distributed, runner
+  import mjxnav
+  from mjxnav import distributed
   from mjxnav.errors import ConfigError
   assert jax.device_count() == 4
   try:
-    runner.train(ENV, out_dir=out / 'bad', overrides=OV + ['num_envs=18'], progress=False)
+    dqn.train(ENV, _cfg('num_envs=18'), out / 'bad', progress=False)
     raise AssertionError('no ConfigError')
   except ConfigError as e:
     assert 'num_envs=20' in str(e), e
-  a = runner.train(ENV, out_dir=out / 'straight', overrides=RUN, progress=False)
+  a = dqn.train(ENV, _cfg('total_steps=2400', 'save_replay=true'), out / 'straight', progress=False)
   assert a.env_steps == 2400 and a.trainer.num_devices == 4
   assert a.state.env_state.obs.sharding.spec == P(distributed.AXIS)
   _replicated_on_every_device(a.state.params)
   # Exact resume on 4 devices with the (sharded) replay saved.
-  runner.train(ENV, out_dir=out / 'resumed', overrides=OV + ['total_steps=1600',
-                                                             'save_replay=true'],
-               progress=False)
-  b = runner.train(ENV, out_dir=out / 'resumed', resume=True, overrides=['total_steps=2400'],
-                   progress=False)
+  dqn.train(ENV, _cfg('total_steps=1600', 'save_replay=true'), out / 'resumed', progress=False)
+  b = dqn.train(ENV, _resumed(out / 'resumed', total_steps=2400), out / 'resumed', resume=True,
+                progress=False)
   strip = lambda path: [{k: v for k, v in json.loads(line).items()
                          if k not in ('time', 'steps_per_s')} for line in open(path)]
   same = (_equal_trees(jax.device_get(a.state), jax.device_get(b.state)) and
@@ -398,19 +408,19 @@ def _worker_runner(out: Path):
   # The 4-device checkpoint at 1600 resumes on 2 devices, replay and all.
   shutil.copytree(out / 'straight', out / 'two')
   shutil.rmtree(out / 'two' / 'checkpoints' / 'last' / '2400')
-  c = runner.train(ENV, out_dir=out / 'two', resume=True, progress=False,
-                   mesh=distributed.make_mesh(2))
+  c = dqn.train(ENV, out_dir=out / 'two', resume=True, progress=False,
+                mesh=distributed.make_mesh(2))
   assert c.env_steps == 2400 and c.trainer.num_devices == 2
   assert len(c.state.buffer_state.experience['obs'].sharding.device_set) == 2
   learned_at_once = json.loads((out / 'two' / 'metrics.jsonl').read_text().splitlines()[-1])[
       'train/learning_frac'] == 1.0
   assert learned_at_once
   # load_policy puts the params on every device; evaluation runs sharded.
-  params, meta = runner.load_policy(out / 'straight')
+  params, meta = dqn.load_policy(out / 'straight')
   assert meta['num_devices'] == 4
   _replicated_on_every_device(params)
   assert len(jax.tree.leaves(params)[0].sharding.device_set) == 4
-  ev = runner.evaluate_policy(ENV, out / 'straight', 30, seed=3)
+  ev = dqn.evaluate_policy(mjxnav.make(ENV), out / 'straight', 30, seed=3)
   assert 0.0 <= ev['success_rate'] <= 1.0
   return {'resume_bit_identical': same, 'two_device_resume_learned_at_once': learned_at_once}
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import mjxnav
-from mjxnav import arena
+from mjxnav import arena, baselines, evaluation, hier
 from mjxnav._mjx import mujoco, mjx
 from mjxnav.envs import turtlebot, wrappers
 from mjxnav.envs.base import quat_mul, quat_yaw, yaw_quat
@@ -177,17 +177,17 @@ def test_lookahead_switcher_hands_over_one_meta_step_before_the_region():
   d = env.meta_step_distance(10)
   assert d == pytest.approx(10 * 0.25 * 0.2)  # 10 steps of 0.2 s at 0.25 m/s
   assert d == pytest.approx(cs)
-  select = env.lookahead_selector([0, 1], d)
+  select = baselines.lookahead_selector(env, [0, 1], d)
   at = lambda cells: int(select(None, {'progress': jnp.float32(cells * cs / course.length)}, None))
   # Looking one cell ahead, it picks pi2 from 2.5 cells along the path (the boundary
   # at 3.5 minus one cell) and pi1 again from 6.5.
   assert [at(2.4), at(2.6), at(3.0), at(6.4), at(6.6), at(7.4)] == [0, 1, 1, 1, 0, 0]
   # Without look-ahead it hands over at the boundaries themselves (3.5 and 7.5 cells).
-  same = env.lookahead_selector([0, 1], 0.0)
+  same = baselines.lookahead_selector(env, [0, 1], 0.0)
   at0 = lambda cells: int(same(None, {'progress': jnp.float32(cells * cs / course.length)}, None))
   assert [at0(0.0), at0(3.4), at0(3.6), at0(7.4), at0(7.6), at0(10.0)] == [0, 0, 1, 1, 0, 0]
   with pytest.raises(ConfigError, match='look-ahead'):
-    env.lookahead_selector([0, 1], -0.1)
+    baselines.lookahead_selector(env, [0, 1], -0.1)
 
 
 def test_dark_theme_share_by_hand():
@@ -196,7 +196,7 @@ def test_dark_theme_share_by_hand():
   frame[0, :] = (156, 74, 47)                          # red-brown brick, top row
   frame[-2:, :2] = arena.THEMES[1].floor_rgb           # purple: 4 of the bottom 8 pixels
   frame[-1, 3] = (10, 10, 12)                          # a black wall pixel: 5 of 8
-  share = lambda rows: float(turtlebot.dark_theme_share(jnp.asarray(frame), rows))
+  share = lambda rows: float(baselines.dark_theme_share(jnp.asarray(frame), rows))
   assert share(2) == 5 / 8
   assert share(6) == pytest.approx(5 / 24)
   assert share(1) == 3 / 4
@@ -211,14 +211,14 @@ def test_sight_switcher_picks_the_theme_it_sees():
   env = mjxnav.make('turtlebot-tiny-compound', width=32, height=24).unwrapped
   course = env.course
   cs = course.spec.cell_size
-  select = env.sight_selector([0, 1])
+  select = baselines.sight_selector(env, [0, 1])
 
   def look(s):  # the frame from the centreline point s metres along, facing along it
     p, q = course.centreline_point(s), course.centreline_point(s + 0.05)
     yaw = jnp.arctan2(q[1] - p[1], q[0] - p[0])
     qpos = env._qpos0.at[:2].set(p).at[3:7].set(quat_mul(yaw_quat(yaw), env._quat0))
     obs = env._frame(env.make_data(qpos))
-    return select(obs, {}, None), turtlebot.dark_theme_share(obs, 4)
+    return select(obs, {}, None), baselines.dark_theme_share(obs, 4)
 
   cells = np.array([1.0, 2.0, 5.0, 6.0, 9.0])
   picks, shares = jax.jit(jax.vmap(look))(jnp.asarray(cells * cs))
@@ -227,9 +227,9 @@ def test_sight_switcher_picks_the_theme_it_sees():
   assert picks == [0, 0, 1, 1, 0]
   np.testing.assert_array_equal(shares, [0, 0, 1, 1, 0])  # no pixel of the other theme
   with pytest.raises(ConfigError, match='share of pixels'):
-    env.sight_selector([0, 1], threshold=1.0)
+    baselines.sight_selector(env, [0, 1], threshold=1.0)
   with pytest.raises(ConfigError, match='RGB'):
-    mjxnav.make('turtlebot-tiny-compound', obs='lidar', lidar_rays=8).unwrapped.sight_selector([0, 1])
+    baselines.sight_selector(mjxnav.make('turtlebot-tiny-compound', obs='lidar', lidar_rays=8).unwrapped, [0, 1])
 
 
 def test_blocks_reached_along_the_course_by_hand():
@@ -242,7 +242,7 @@ def test_blocks_reached_along_the_course_by_hand():
   arc = np.array([0.5, 3.6, 7.4, 8.0, 10.5]) * cs
   success = np.array([0, 0, 0, 0, 1.0])
   e = len(arc)
-  r = hier.EvalResult('x', np.zeros(e), success, np.zeros(e), 1 - success, np.zeros((e, 2)),
+  r = evaluation.EvalResult('x', np.zeros(e), success, np.zeros(e), 1 - success, np.zeros((e, 2)),
                       arc / course.length, np.zeros(e, np.int32), np.zeros((1, 1, 2)),
                       np.zeros((1, 1)), np.zeros((1, 1)))
   reached = evaluation.reached_blocks({'x': r}, course)
@@ -250,18 +250,25 @@ def test_blocks_reached_along_the_course_by_hand():
   assert '| x | 80.0 | 40.0 | 20.0 |' in evaluation.format_reached(reached)
 
 
+def _inside_walls(walls, step=0.02):
+  """Which points of a grid over the course lie inside a wall box (bool)."""
+  lo, hi = (walls[:, :2] - walls[:, 3:5]).min(0), (walls[:, :2] + walls[:, 3:5]).max(0)
+  x, y = np.meshgrid(np.arange(lo[0], hi[0], step) + step / 2, np.arange(lo[1], hi[1], step) + step / 2)
+  xy = np.stack([x.ravel(), y.ravel()], 1)
+  return (np.abs(xy[:, None, :] - walls[None, :, :2]) <= walls[None, :, 3:5]).all(-1).any(-1)
+
+
 def test_painting_a_course_in_one_theme_keeps_its_layout():
-  """Themes do not enter the layout's random walk (experiments/theme_swap.py relies on
-  it): the same cells, and walls covering the same ground, merged into fewer boxes."""
-  from experiments.theme_swap import _inside_walls, one_theme
-  base = arena.COURSES['compound']
-  ref = arena.Course(base, 0)
-  for theme in (0, 1):
-    course = arena.Course(one_theme(base, theme, f'one-theme-{theme}'), 0)
+  """Themes do not enter the layout's random walk (the one-theme courses that pi1 and
+  pi2 train on rely on it): the same cells, and walls covering the same ground, merged
+  into fewer boxes."""
+  ref = arena.Course(arena.COURSES['compound'], 0)
+  for theme, name in enumerate(('compound-brick', 'compound-dark')):
+    course = arena.Course(arena.COURSES[name], 0)
     np.testing.assert_array_equal(course.cells, ref.cells)
     assert set(course.regions) == {theme} and set(course.wall_regions) == {theme}
     assert len(course.walls) < len(ref.walls)
-    assert np.array_equal(_inside_walls(course.walls, 0.02), _inside_walls(ref.walls, 0.02))
+    assert np.array_equal(_inside_walls(course.walls), _inside_walls(ref.walls))
 
 
 def _turn_patterns(course, k=4):
@@ -424,6 +431,7 @@ def test_layouts_as_data_play_as_envs_built_for_them(monkeypatch, tmp_path):
   for that layout at the same pad, to the bit; and the pad changes nothing an episode
   sees, but a few pixels of distant floor."""
   from mjxnav import evaluation, hier
+  from mjxnav.evaluation import cache, sweeps
   opts = dict(width=16, height=12)
   built = []
 
@@ -432,24 +440,24 @@ def test_layouts_as_data_play_as_envs_built_for_them(monkeypatch, tmp_path):
     built.append(kwargs['course_seed'])
     meta = hier.MetaEnv(env, [hier.ConstantPolicy(turtlebot.FORWARD, 'forward'),
                               hier.ConstantPolicy(turtlebot.LEFT, 'left')], n_steps)
-    return meta, {'sight': env.sight_selector([0, 1], threshold=0.5),
-                  'ahead': env.lookahead_selector([0, 1], 0.3),
-                  'region': hier.region_selector([1, 0]),
-                  'forward alone': hier.constant_selector(0)}, ['forward', 'left']
+    return meta, {'sight': baselines.sight_selector(env, [0, 1], threshold=0.5),
+                  'ahead': baselines.lookahead_selector(env, [0, 1], 0.3),
+                  'region': baselines.region_selector([1, 0]),
+                  'forward alone': baselines.constant_selector(0)}, ['forward', 'left']
 
   saved = {}
-  save = evaluation._save_results
-  monkeypatch.setattr(evaluation, 'build', build)
-  monkeypatch.setattr(evaluation, '_save_results',
+  save = cache.save_results
+  monkeypatch.setattr(sweeps, 'build', build)
+  monkeypatch.setattr(cache, 'save_results',
                       lambda path, key, res: (saved.setdefault(path.stem, res), save(path, key, res)))
   made = []
-  make = hier.make_evaluator
-  monkeypatch.setattr(hier, 'make_evaluator', lambda *a, **k: made.append(make(*a, **k)) or made[-1])
+  make = evaluation.make_evaluator
+  monkeypatch.setattr(sweeps, 'make_evaluator', lambda *a, **k: made.append(make(*a, **k)) or made[-1])
   evaluation.sweep_layouts('turtlebot-tiny-compound', ['forward', 'left'], None, str(tmp_path),
                            [0, 3], episodes=4, env_kwargs=opts, n_steps=2)
   assert built == [0] and len(made) == 1 and made[0].jitted._cache_size() == 1
   pad = arena.padding_for('tiny-compound', 3).as_tuple()
-  own = hier.make_evaluator(*build('turtlebot-tiny-compound', None, 2, None, None,
+  own = evaluation.make_evaluator(*build('turtlebot-tiny-compound', None, 2, None, None,
                                    {**opts, 'course_seed': 3, 'layout_pad': pad})[:2], 4,
                             keep_traces=1)(jax.random.PRNGKey(0))
   for name, r in own.items():
@@ -524,7 +532,7 @@ def test_a_layout_pool_plays_each_episode_on_the_layout_it_drew():
   # Every layout's tables once, textures included: nothing copied per layout or env.
   assert pool.table_bytes == nbytes
   assert not np.array_equal(ends[0], ends[1])  # the layouts' episodes differ
-  assert 'layout_pool' not in evaluation._eval_env_kwargs(
-      {'env_kwargs': {'layout_pool': (0, 3), 'width': 16}}, None)
+  assert 'layout_pool' not in evaluation.eval_env_kwargs(
+      hier.MetaSpec('turtlebot-tiny-compound', low=('x',), env_kwargs={'layout_pool': (0, 3), 'width': 16}), None)
   with pytest.raises(ConfigError, match='distinct'):
     mjxnav.make('turtlebot-tiny-compound', layout_pool=(3, 3))

@@ -83,12 +83,24 @@ register('turtlebot-env2-long', 'mjxnav.envs.turtlebot:make_turtlebot',
 register('turtlebot-compound', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, compound course through both themes (3 theme switches)',
          course='compound', layouts_as_data=True)
+register('turtlebot-compound-brick', 'mjxnav.envs.turtlebot:make_turtlebot',
+         "Turtlebot, the compound course's layouts all in brick (trains pi1 on both layouts)",
+         course='compound-brick', layouts_as_data=True)
+register('turtlebot-compound-dark', 'mjxnav.envs.turtlebot:make_turtlebot',
+         "Turtlebot, the compound course's layouts all dark (trains pi2 on both layouts)",
+         course='compound-dark', layouts_as_data=True)
 register('turtlebot-tiny', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, a short straight corridor (tests, CPU demos)',
          course='tiny', layouts_as_data=True)
 register('turtlebot-tiny-compound', 'mjxnav.envs.turtlebot:make_turtlebot',
          'Turtlebot, a short compound course (CPU demo of the hierarchy)',
          course='tiny-compound', layouts_as_data=True)
+register('turtlebot-tiny-compound-brick', 'mjxnav.envs.turtlebot:make_turtlebot',
+         'Turtlebot, the short compound course all in brick (tests, CPU)',
+         course='tiny-compound-brick', layouts_as_data=True)
+register('turtlebot-tiny-compound-dark', 'mjxnav.envs.turtlebot:make_turtlebot',
+         'Turtlebot, the short compound course all dark (tests, CPU)',
+         course='tiny-compound-dark', layouts_as_data=True)
 register('turtlebot-dynamic', 'mjxnav.envs.dynamic:make_dynamic',
          'Turtlebot, LIDAR, wide corridor with static boxes and boxes sliding across it',
          course='dynamic')

@@ -1,8 +1,9 @@
-"""Shared machinery of mjxnav's MJX environments.
+"""The env interface (`NavEnv`) and the shared machinery of mjxnav's MJX envs.
 
 Every env follows brax's `Env` interface (`reset(rng) -> State`, `step(state, action)
--> State`) so that brax's wrappers and training agents run on it. `State.info` always
-carries these keys (scalars per env), which later stages rely on:
+-> State`) so that brax's wrappers and training agents run on it, and declares what
+else it offers by the attributes of `NavEnv`. `State.info` always carries these keys
+(scalars per env), which later stages rely on:
 
   xy        float32 (2,)  robot position in the world frame, metres
   progress  float32 ()    progress along the course centreline, 0 at start, 1 at goal
@@ -124,7 +125,41 @@ def sanitize(tree: Any, fault: jax.Array) -> Any:
   return jax.tree.map(clean, tree)
 
 
-class MjxEnv(brax_base.Env):
+class NavEnv(brax_base.Env):
+  """What the layers above an env (learners, the meta-env, baselines, evaluation) may
+  read of it: brax's `Env` plus these, each with a default an env overrides where it
+  has the capability.
+
+  Attributes:
+    num_actions: the number of discrete actions (int scalar actions), or None for a
+      continuous action vector (the Q-learners need an int).
+    episode_length: the default time limit in steps.
+    course: a map of the course (`region_at`, `progress`, `draw`; the Turtlebot's
+      `arena.Course`, the hexapod's), or None.
+    meta_info_keys: `info` keys a meta-env copies out of each step (privileged inputs
+      of hand-crafted switchers, e.g. turtlebot-dynamic's threat distance).
+    layouts_as_data: `layout_arrays()` / `use_layout(arrays)` run other layouts of the
+      course in one compilation (the plain Turtlebot).
+    observes_lazily: `observation(state)` computes the observation of a state stepped
+      without it (a meta-env whose policies ignore obs steps without the camera).
+  """
+  num_actions: int | None = None
+  episode_length: int = 1000
+  course: Any = None
+  meta_info_keys: tuple[str, ...] = ()
+  layouts_as_data: bool = False
+  observes_lazily: bool = False
+
+  def observation(self, state: State) -> jax.Array:
+    """The observation of `state` (for envs with `observes_lazily`)."""
+    raise NotImplementedError(f'{type(self).__name__} does not observe lazily')
+
+  def draw_scene(self, ax, info: dict | None = None) -> None:
+    """Draws what the course map lacks (e.g. moving obstacles at `info`'s positions)."""
+    del ax, info
+
+
+class MjxEnv(NavEnv):
   """An MJX physics env: model handling, substepping and fault detection.
 
   Subclasses implement `reset` and `step` in terms of `self.simulate`. The MuJoCo

@@ -41,13 +41,14 @@ Reward: 'progress' by default (`progress_scale`=20 per metre along the centrelin
 for surviving, and circling in place forever would out-earn reaching the goal. Time
 limit 800 steps (160 s; a clean run without waiting takes ~290).
 
-Low-level behaviours (`named_policies()`: scripted, from the LIDAR scan and the
-policy's own dead-reckoned heading; see `DrivePolicy`, `YieldPolicy`):
+Low-level behaviours (`mjxnav.baselines.named_policies(env)`: scripted, from the LIDAR
+scan and the policy's own dead-reckoned heading; `baselines.DrivePolicy`, `YieldPolicy`):
   drive   follow the corridor: steer toward the most open direction ahead (the
           direction a robot-wide disc can travel furthest), forward when aligned;
   yield   wait: with no stop or reverse action, circle in place on turn arcs (a loop
           of 0.16 m diameter every 5 s) on the side with more room, until switched.
-`handcrafted_selector`: yield while a threatening moving box is within
+The hand-crafted switcher (`baselines.threat_selector`): yield while a threatening
+moving box is within
 `yield_distance` metres of the LIDAR site (`info['threat_distance']`, privileged: a box
 not yet reached that is in the robot's line across the corridor or moving toward it),
 else drive.
@@ -56,17 +57,16 @@ else drive.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxnav import arena, hier
+from mjxnav import arena
+from mjxnav import config as config_lib
 from mjxnav._mjx import mujoco, mjx
 from mjxnav.envs import base, turtlebot
 from mjxnav.errors import ConfigError
-from mjxnav.renderer import lidar_angles
 
 # `info['threat_distance']` when no moving obstacle threatens (metres; > any range).
 NO_OBSTACLE = 100.0
@@ -350,140 +350,11 @@ class DynamicEnv(turtlebot.TurtlebotEnv):
     info.update(base.sanitize(self._obstacle_info(out.pipeline_state, info), out.info['fault'] > 0))
     return out.replace(info=info)
 
-  # ------------------------------------------------------------------ behaviours
-  def named_policies(self) -> dict[str, hier.LowLevelPolicy]:
-    """The scripted low-level behaviours 'drive' and 'yield' (LIDAR obs only)."""
-    c = self.config  # (with another obs the meta-env refuses them: they read the LIDAR)
-    common = dict(n_rays=c.lidar_rays, max_range=c.lidar_max_range,
-                  turn_step=TURN_EFFICIENCY * c.turn_rate * self.dt)
-    return {'drive': DrivePolicy(**common), 'yield': YieldPolicy(**common)}
-
-  def handcrafted_selector(self, low) -> hier.Selector:
-    """Yield while a threatening moving box is within `yield_distance` m (see
-    `info['threat_distance']`), else drive. `low`: the low-level policy specs, which must include 'drive' and 'yield'."""
-    low = list(low)
-    if 'drive' not in low or 'yield' not in low:
-      raise ConfigError("the hand-crafted switcher of this env needs the low-level "
-                        f"policies 'drive' and 'yield' (got {low})")
-    return hier.threshold_selector('threat_distance', self.config.yield_distance,
-                                   below=low.index('yield'), above=low.index('drive'))
-
   def draw_scene(self, ax, info=None):
     """The obstacles from above at `info['obstacle_xy']` (or their layout positions)."""
     self.obstacles.draw(ax, None if info is None else np.asarray(info['obstacle_xy']))
 
 
-# ---------------------------------------------------------------------- behaviours
-def _wrap(a):
-  return jnp.arctan2(jnp.sin(a), jnp.cos(a))
-
-
-def init_odometry(key=None) -> dict:
-  """The behaviours' shared state: dead-reckoned heading `yaw` (rad, 0 at the reset),
-  the travel direction `ref` and drive's last chosen direction `aim` (rad, same frame),
-  and yield's turn `dir` (0: not yielding, 1 left, 2 right). One structure for both, so the meta-env hands it over on a switch."""
-  del key
-  zero = jnp.zeros((), jnp.float32)
-  return {'yaw': zero, 'ref': zero, 'aim': zero, 'dir': jnp.zeros((), jnp.int32)}
-
-
-@dataclasses.dataclass(frozen=True)
-class _Scripted:
-  n_rays: int = 360
-  max_range: float = 3.5
-  turn_step: float = 0.234  # rad per turn action (see TURN_EFFICIENCY)
-
-  def init(self, key):
-    return init_odometry(key)
-
-  def _scan(self, obs):
-    """The newest scan (n_rays,) of a stacked LIDAR observation, and its angles."""
-    return obs[-self.n_rays:], jnp.asarray(lidar_angles(self.n_rays))
-
-  def _turned(self, yaw, action):
-    return yaw + jnp.where(action == turtlebot.LEFT, self.turn_step,
-                           jnp.where(action == turtlebot.RIGHT, -self.turn_step, 0.0))
-
-
-@dataclasses.dataclass(frozen=True)
-class DrivePolicy(_Scripted):
-  """Follow the corridor (and around static obstacles) from the LIDAR scan.
-
-  For candidate directions within `window` of the travel direction `ref`, the
-  clearance is how far a disc of radius `half_width` could go before touching a scan
-  point; the score is min(clearance, `cap`) - `deviation_cost` * |angle from ref| -
-  `stickiness` * |angle from the last chosen direction|: only near obstacles (within
-  `cap`) steer it, and it does not dither between two near-equal ways (e.g. at
-  corners). (A larger cap, or a bonus for long clear views, lines it up with the
-  corridor sooner but makes it swerve after far moving boxes: fewer successes.) Turn toward the best direction, forward once within `tolerance`; driving forward pulls
-  `ref` toward that direction by at most `ref_rate` per step (so the robot follows the
-  corridor's turns, a swerve around an obstacle barely turns it, and after yielding it
-  turns back to where it was going, not to the most open way back).
-  """
-  name: str = 'drive'
-  window: float = math.radians(100)
-  n_dirs: int = 41
-  half_width: float = 0.2
-  cap: float = 0.8
-  deviation_cost: float = 0.15
-  stickiness: float = 0.1
-  tolerance: float = 0.15
-  ref_rate: float = 0.25
-
-  def act(self, pstate, obs, key):
-    del key
-    r, ang = self._scan(obs)
-    px, py = r * jnp.cos(ang), r * jnp.sin(ang)
-    ref_rel = _wrap(pstate['ref'] - pstate['yaw'])
-    dev = jnp.linspace(-self.window, self.window, self.n_dirs)
-    d = ref_rel + dev                                            # (D,) robot frame
-    cd, sd = jnp.cos(d)[:, None], jnp.sin(d)[:, None]
-    along = px[None] * cd + py[None] * sd                        # (D, R)
-    perp = -px[None] * sd + py[None] * cd
-    hit = (along > 0) & (jnp.abs(perp) < self.half_width)
-    clear = jnp.min(jnp.where(hit, along, self.max_range), axis=1)
-    aim_rel = _wrap(pstate['aim'] - pstate['yaw'])
-    score = (jnp.minimum(clear, self.cap) - self.deviation_cost * jnp.abs(dev)
-             - self.stickiness * jnp.abs(_wrap(d - aim_rel)))
-    target = _wrap(d[jnp.argmax(score)])
-    action = jnp.where(target > self.tolerance, turtlebot.LEFT,
-                       jnp.where(target < -self.tolerance, turtlebot.RIGHT,
-                                 turtlebot.FORWARD)).astype(jnp.int32)
-    yaw = pstate['yaw']
-    # Driving forward pulls the travel direction toward the way the robot goes, at most
-    # `ref_rate` per step: corners turn it within a few steps, a swerve barely does.
-    pull = jnp.clip(_wrap(yaw + target - pstate['ref']), -self.ref_rate, self.ref_rate)
-    ref = jnp.where(action == turtlebot.FORWARD, pstate['ref'] + pull, pstate['ref'])
-    return action, {'yaw': _wrap(self._turned(yaw, action)), 'ref': _wrap(ref),
-                    'aim': _wrap(yaw + target), 'dir': jnp.zeros((), jnp.int32)}
-
-
-@dataclasses.dataclass(frozen=True)
-class YieldPolicy(_Scripted):
-  """Wait for a gap: circle in place on turn arcs (there is no stop or reverse action).
-
-  On activation it picks the side with more room (the nearer return within 45-135
-  degrees either side: turn away from it) and keeps turning that way, so the robot
-  loops on a circle of ~0.16 m diameter instead of zig-zagging forward; `ref` is kept,
-  so `drive` resumes the old travel direction.
-  """
-  name: str = 'yield'
-
-  def act(self, pstate, obs, key):
-    del key
-    r, ang = self._scan(obs)
-    deg = np.degrees(lidar_angles(self.n_rays))
-    left = jnp.asarray((deg >= 45) & (deg <= 135))
-    right = jnp.asarray((deg >= 225) & (deg <= 315))
-    room_left = jnp.min(jnp.where(left, r, self.max_range))
-    room_right = jnp.min(jnp.where(right, r, self.max_range))
-    fresh = jnp.where(room_left >= room_right, turtlebot.LEFT, turtlebot.RIGHT)
-    action = jnp.where(pstate['dir'] > 0, pstate['dir'], fresh).astype(jnp.int32)
-    return action, {'yaw': _wrap(self._turned(pstate['yaw'], action)), 'ref': pstate['ref'],
-                    'aim': pstate['aim'], 'dir': action}
-
-
 def make_dynamic(**overrides) -> DynamicEnv:
   """Builds a dynamic-obstacle env; keyword arguments override `DynamicConfig` fields."""
-  from mjxnav import config as config_lib
   return DynamicEnv(config_lib.build(DynamicConfig, overrides, 'turtlebot-dynamic'))

@@ -34,10 +34,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjxnav import config as config_lib
 from mjxnav import cpg
 from mjxnav._mjx import mujoco
 from mjxnav.envs.base import MjxEnv, State, physics_fault, sanitize, stack_info
 from mjxnav.errors import ConfigError, ModelError
+from mjxnav.renderer import Renderer
 
 MODEL_PATH = os.path.join(os.path.dirname(os.path.dirname(__file__)), 'models',
                           'hexapod.xml')
@@ -251,6 +253,7 @@ def build_model(course: HexapodCourse, cfg: HexapodConfig) -> mujoco.MjModel:
 
 class HexapodEnv(MjxEnv):
   """The hexapod on a straight course (brax `Env`; see the module docstring)."""
+  observes_lazily = True  # `observation(state)`: the CPG gaits ignore observations
 
   def __init__(self, config: HexapodConfig = HexapodConfig()):
     self.config = config
@@ -283,10 +286,6 @@ class HexapodEnv(MjxEnv):
     return qpos.astype(np.float32)
 
   def _build_renderer(self):
-    try:
-      from mjxnav.renderer import Renderer  # pylint: disable=import-outside-toplevel
-    except ImportError as e:
-      raise ConfigError(f"obs='rgb' needs mjxnav.renderer ({e}); use obs='proprio'") from None
     # Dense: the camera is tilted down (and pitches with the torso on the block), which
     # the per-column method would render levelled. The robot does not see itself.
     return Renderer.build(self.mj_model, 'head', self.config.width, self.config.height,
@@ -310,11 +309,6 @@ class HexapodEnv(MjxEnv):
   def gait_policies(self):
     """The CPG gaits `(fast, high)` at this env's control period."""
     return cpg.gait_policies(self.dt)
-
-  def named_policies(self):
-    """The low-level policies this env offers by name (`mjxnav.hier.load_low_level`):
-    {'fast': pi1, 'high': pi2}."""
-    return {p.name: p for p in self.gait_policies()}
 
   # -- brax interface -------------------------------------------------------------
 
@@ -435,7 +429,6 @@ def quat_to_mat(q: jax.Array) -> jax.Array:
 
 def make_hexapod(course: str = 'terrain', **overrides) -> HexapodEnv:
   """Builds the hexapod env; `overrides` replace `HexapodConfig` fields."""
-  from mjxnav import config as config_lib
   return HexapodEnv(config_lib.build(HexapodConfig, {'course': course, **overrides}, 'hexapod'))
 
 

@@ -30,7 +30,8 @@ import numpy as np
 
 from mjxnav.envs import base  # (imports mjx quietly, before brax)
 from mjxnav.envs.base import stack_info
-from mjxnav.errors import ConfigError
+from mjxnav._mjx import mujoco
+from mjxnav.errors import ConfigError, unknown
 from brax.envs import base as brax_base  # noqa: E402
 
 State = brax_base.State
@@ -43,7 +44,7 @@ def _info(rng, success=0.0, collision=0.0, fault=0.0, progress=0.0, **extra):
   return info
 
 
-class ProbeEnv(brax_base.Env):
+class ProbeEnv(base.NavEnv):
   """Base of the probes: a scalar-observation episode of `horizon` steps.
 
   Subclasses define `_obs(phase, ctx)` and `_reward(phase, ctx, action)`; `phase` counts
@@ -209,7 +210,7 @@ class Fault(Constant):
                        reward=jnp.where(bad, 1e6, out.reward))
 
 
-class PixelCorridor(brax_base.Env):
+class PixelCorridor(base.NavEnv):
   """A 3-lane corridor seen from above in a 12x16 RGB uint8 image; dodge the obstacles.
 
   The robot sits in lane 0..2 of row `row`; every row 1..`length` has one obstacle in
@@ -330,7 +331,6 @@ class Spring(base.MjxEnv):
     if not (number(push) and isinstance(n_substeps, int) and isinstance(nan_at_step, int)):
       raise ConfigError('push must be a number, n_substeps and nan_at_step integers; got '
                         f'{push!r}, {n_substeps!r}, {nan_at_step!r}')
-    from mjxnav._mjx import mujoco
     mj_model = mujoco.MjModel.from_xml_string(
         SPRING_XML.format(timestep=float(timestep), stiffness=float(stiffness)))
     super().__init__(mj_model, int(n_substeps))
@@ -379,6 +379,5 @@ def make_probe(kind: str, **kwargs) -> brax_base.Env:
              'action-reward': ActionReward, 'obs-action': ObsAction, 'fault': Fault,
              'pixel-corridor': PixelCorridor, 'spring': Spring}
   if kind not in classes:
-    from mjxnav.errors import unknown
     raise unknown('probe', kind, classes)
   return classes[kind](**kwargs)

@@ -35,7 +35,7 @@ Layouts as data (`layout_pad`): envs of one course built with the same pad (e.g.
 compiled function can run any of them: `env.layout_arrays()` gives a layout's
 (course grid and walls, wall positions in the MJX model, renderer tables, start
 poses), and `with env.use_layout(arrays):` traces the env on those instead of its own
-(`hier.make_evaluator(..., layouts=...)`). `layout_pool` (`LayoutPoolEnv`) draws one
+(`evaluation.make_evaluator(..., layouts=True)`). `layout_pool` (`LayoutPoolEnv`) draws one
 layout of several per episode, e.g. to train across layouts.
 """
 
@@ -51,9 +51,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjxnav import arena
+from mjxnav import config as config_lib
 from mjxnav._mjx import mujoco, mjx
 from mjxnav.envs import base
 from mjxnav.errors import ConfigError, unknown
+from mjxnav.renderer import SHADINGS, Renderer
 
 MODEL_PATH = os.path.join(os.path.dirname(os.path.dirname(__file__)), 'models', 'turtlebot.xml')
 WHEEL_RADIUS = 0.033
@@ -67,7 +69,9 @@ ACTION_NAMES = ('forward', 'left', 'right')
 # keep their short versions' limits: they are driven from random starts, and a limit
 # truncates (bootstraps) rather than ends the value.
 EPISODE_LENGTHS = {'env1': 400, 'env2': 500, 'env1-long': 400, 'env2-long': 500,
-                   'compound': 1000, 'tiny': 120, 'tiny-compound': 320, 'dynamic': 800,
+                   'compound': 1000, 'compound-brick': 1000, 'compound-dark': 1000,
+                   'tiny': 120, 'tiny-compound': 320, 'tiny-compound-brick': 320,
+                   'tiny-compound-dark': 320, 'dynamic': 800,
                    'tiny-dynamic': 200}
 
 
@@ -110,7 +114,6 @@ class TurtlebotConfig:
       raise unknown('course', self.course, arena.COURSES)
     if self.obs not in ('rgb', 'gray', 'lidar'):
       raise ConfigError(f"obs must be 'rgb', 'gray' or 'lidar', got {self.obs!r}")
-    from mjxnav.renderer import SHADINGS
     if self.render_shading not in SHADINGS:
       raise unknown('render_shading', self.render_shading, SHADINGS)
     if self.reward not in ('paper', 'progress'):
@@ -212,12 +215,10 @@ class TurtlebotEnv(base.MjxEnv):
     self._base_body = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, 'base')
     self._renderer = None
     if c.obs in ('rgb', 'gray'):
-      from mjxnav.renderer import Renderer
       self._renderer = Renderer.build(mj_model, 'front', c.width, c.height,
                                       method=c.render_method, exclude_bodies=('base',),
                                       shading=c.render_shading)
     elif c.obs == 'lidar':
-      from mjxnav.renderer import Renderer
       self._renderer = Renderer.build(mj_model, 'front', 8, 6, method=c.render_method,
                                       exclude_bodies=('base',))
     n_start = max(1, int(np.floor(c.random_start_fraction * (self.course.n - 2))) + 1)
@@ -242,7 +243,7 @@ class TurtlebotEnv(base.MjxEnv):
   @contextlib.contextmanager
   def use_layout(self, arrays: dict[str, Any]):
     """Within the block, this env (and whatever reads its course, e.g. the
-    look-ahead selector) runs on `arrays` (`layout_arrays()` of an env of another
+    look-ahead switcher of `mjxnav.baselines`) runs on `arrays` (`layout_arrays()` of an env of another
     layout padded alike; traced values inside jit). The layouts share physics: walls
     take no part in contact, so only the static geoms' positions change."""
     self._check_layouts_as_data()
@@ -274,46 +275,6 @@ class TurtlebotEnv(base.MjxEnv):
     if not self.layouts_as_data:
       raise ConfigError(f'{type(self).__name__} adds scene objects placed from the layout; '
                         'only the plain Turtlebot runs layouts as data')
-
-  def lookahead_selector(self, table, distance: float):
-    """A hand-crafted meta-policy that looks ahead: policy `table[region]` for the
-    region of the course `distance` m further along the path than the robot (true
-    labels, `Course.region_ahead`), so it hands over before a new region rather than
-    inside it. `evaluation.build` uses one meta-step of driving forward."""
-    from mjxnav import hier
-    if distance < 0:
-      raise ConfigError(f'the look-ahead distance must be >= 0 m, got {distance}')
-    by_region = hier.region_selector(table)
-
-    def select(obs, info, key):
-      return by_region(obs, {**info, 'region': self.course.region_ahead(info['progress'], distance)}, key)
-    return select
-
-  def sight_selector(self, table, threshold: float = 0.9, rows: int | None = None):
-    """A hand-crafted meta-policy that looks: policy `table[1]` (the dark theme's)
-    while more than `threshold` of the bottom `rows` rows of the camera frame (default
-    the bottom sixth: the floor just ahead, or a wall the robot faces) show the dark
-    theme's colours (`dark_theme_share`), else `table[0]`. It needs no region label;
-    a boundary's hand-over comes when the robot sees the new theme under its nose.
-
-    Deciding every step it crosses the training layout far more often than at the
-    table's N = 10 (experiments/sight_switcher.py, docs/RESULTS.md).
-    """
-    c = self.config
-    if c.obs != 'rgb':
-      raise ConfigError(f"the sight switcher reads RGB frames; this env's obs is {c.obs!r}")
-    if not 0.0 <= threshold < 1.0:
-      raise ConfigError(f'the sight threshold is a share of pixels in [0, 1), got {threshold}')
-    rows = max(1, c.height // 6) if rows is None else int(rows)
-    if not 1 <= rows <= c.height:
-      raise ConfigError(f'rows must be in 1..{c.height} (the frame height), got {rows}')
-    brick_policy, dark_policy = (int(table[0]), int(table[1]))
-
-    def select(obs, info, key):
-      del info, key
-      share = dark_theme_share(obs[..., -3:], rows)  # the newest frame of a stack
-      return jnp.where(share > threshold, dark_policy, brick_policy).astype(jnp.int32)
-    return select
 
   def meta_step_distance(self, n_steps: int) -> float:
     """How far N steps of driving forward go (metres): 5 cm a step by default."""
@@ -455,17 +416,6 @@ class TurtlebotEnv(base.MjxEnv):
     return rgb
 
 
-def dark_theme_share(frame: jax.Array, rows: int) -> jax.Array:
-  """Share (float32 scalar) of the bottom `rows` rows of an RGB frame (uint8
-  (H, W, 3)) in the dark theme's colours (`arena.THEMES[1]`): its purple floor
-  ((110, 40, 150); lit, blue stays > 40 above green and above red) or its black walls
-  (every channel < 40). The brick theme's grey floor and red-brown walls pass neither
-  test: blue is their lowest channel, and their brightest channel stays >= 64 in the
-  frames checked (tests/test_turtlebot.py: a share of exactly 0 deep in brick blocks)."""
-  px = frame[-rows:, :, :3].astype(jnp.int32)
-  r, g, b = px[..., 0], px[..., 1], px[..., 2]
-  dark = ((b > g + 40) & (b > r)) | (jnp.max(px, axis=-1) < 40)
-  return jnp.mean(dark.astype(jnp.float32))
 
 
 class LayoutPoolEnv(TurtlebotEnv):
@@ -536,6 +486,5 @@ class LayoutPoolEnv(TurtlebotEnv):
 def make_turtlebot(**overrides) -> TurtlebotEnv:
   """Builds a Turtlebot env; keyword arguments override `TurtlebotConfig` fields
   (with a `layout_pool`, a `LayoutPoolEnv`)."""
-  from mjxnav import config as config_lib
   config = config_lib.build(TurtlebotConfig, overrides, 'Turtlebot')
   return LayoutPoolEnv(config) if config.layout_pool else TurtlebotEnv(config)

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 from mjxnav import _mjx  # noqa: F401  (before brax, which imports mjx loudly)
 from brax.envs import base as brax_base  # noqa: E402
 from brax.envs.wrappers import training as brax_training
+from mjxnav.errors import ConfigError
 
 State = brax_base.State
 
@@ -40,7 +41,7 @@ class EpisodeWrapper(brax_training.EpisodeWrapper):
           state.info['truncation'], state.info['end_bootstraps'] * state.done)
     return state
 
-__all__ = ['EpisodeWrapper', 'AutoResetNextStep', 'wrap_for_training']
+__all__ = ['EpisodeWrapper', 'AutoResetNextStep', 'wrap_for_training', 'refresh_starts']
 
 
 class AutoResetNextStep(brax_base.Wrapper):
@@ -77,12 +78,20 @@ class AutoResetNextStep(brax_base.Wrapper):
     return out
 
 
+def refresh_starts(state: State, fresh: State) -> State:
+  """`state` (of `AutoResetNextStep`) whose later episodes start from `fresh`'s first
+  states (a new reset of the same envs, e.g. `jax.vmap(env.reset)(new_keys)`): running
+  episodes go on as they are; the next reset of each env plays its fresh start."""
+  info = dict(state.info)
+  info['first_state'] = fresh.info['first_state']
+  return state.replace(info=info)
+
+
 def wrap_for_training(env: brax_base.Env, episode_length: int) -> brax_base.Env:
   """Episode limit (truncation, `info['truncation']`) plus next-step auto-reset.
 
   The result is unbatched; vmap `reset` and `step` over envs.
   """
   if episode_length < 1:
-    from mjxnav.errors import ConfigError
     raise ConfigError(f'episode_length must be >= 1, got {episode_length}')
   return AutoResetNextStep(EpisodeWrapper(env, episode_length, action_repeat=1))

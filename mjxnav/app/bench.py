@@ -7,7 +7,12 @@ process and scene, so ratios between sections are meaningful:
   env      the env's step with its observation (physics + camera), ratio to physics
   render   the renderer alone (RGB, and depth only: what `mjx.ray` computes), and
            vmapped per-pixel `mjx.ray` on the same rays
-  train    DQN training throughput, env-steps/s and updates/s (act + store + learn)
+  train    training throughput of each learner (`learner_configs`: the reproduction's
+           settings), env-steps/s end to end, ratio to the env step of the same run
+  profile  where a training iteration's time goes, per learner: acting (the Q-net on
+           every env, the env step, DQN's replay add / PQN's targets) and learning
+           (DQN's replay sampling and updates / PQN's gradient steps), in microseconds
+           per env step and as shares of the whole iteration
   meta     the meta-step (N low-level steps with policy inference), env-steps/s
 
 Timing: compile (first call, reported), one warm-up call, then `repeats` timed calls
@@ -27,11 +32,31 @@ from typing import Any, Callable, Sequence
 import jax
 import jax.numpy as jnp
 
-from mjxnav import renderer_pallas
+from mjxnav import config as config_lib
+from mjxnav import dqn, envs, hier
 from mjxnav._mjx import mjx
+from mjxnav.app import presets
+from mjxnav.app.tools import check_env as _check_env
+from mjxnav.baselines import named_policies
+from mjxnav import renderer_pallas
+
+SECTIONS = ('physics', 'env', 'render', 'meta', 'train', 'profile')
+# What each section needs of the env (`app.tools.NEEDS`).
+_NEEDS = {'physics': ('physics',), 'env': ('physics',), 'render': ('physics', 'a camera'),
+          'train': ('discrete actions',), 'profile': ('discrete actions',)}
 
 
-SECTIONS = ('physics', 'env', 'render', 'meta', 'train')
+def check_env(name: str, sections: Sequence[str], env_kwargs: dict | None = None) -> None:
+  """Raises a one-line ConfigError unless env `name` can serve every section."""
+  needs = sorted({n for sec in sections for n in _NEEDS.get(sec, ())})
+  _check_env(name, env_kwargs, needs)
+
+
+def learner_configs(learners: Sequence[str], overrides: Sequence[str] = ()) -> dict[str, dqn.DQNConfig]:
+  """The train and profile sections' config of each learner: the GPU reproduction's
+  low-level settings (`presets.LOW_LEVEL`) with `key=value` overrides (the CLI's --set)."""
+  return {name: config_lib.apply_overrides(presets.LOW_LEVEL[name], list(overrides))
+          for name in learners}
 
 
 @dataclasses.dataclass
@@ -88,8 +113,10 @@ def bench_physics_and_env(env, name: str, num_envs: int, scan_steps: int = 10,
                           repeats: int = 5, action: int = 0) -> list[Row]:
   """Physics-only (mjx.step x substeps) vs the env step with observations."""
   states = _batched_reset(env, num_envs)
-  ctrl = (env._wheels[action] if hasattr(env, '_wheels') else
-          jnp.zeros((env.mj_model.nu,), jnp.float32))
+  ctrl = jnp.asarray(states.pipeline_state.ctrl[0]) * 0
+  if env.num_actions is not None:  # the controls of `action` (the Turtlebot's wheels)
+    ctrl = jax.jit(env.step)(jax.tree.map(lambda x: x[0], states),
+                             jnp.int32(action)).pipeline_state.ctrl
 
   @jax.jit
   def physics(data):
@@ -98,7 +125,7 @@ def bench_physics_and_env(env, name: str, num_envs: int, scan_steps: int = 10,
       return d, None
     return jax.lax.scan(body, data, None, length=scan_steps)[0]
 
-  if hasattr(env, 'num_actions'):
+  if env.num_actions is not None:
     acts = jnp.zeros((num_envs,), jnp.int32) + action
   else:
     acts = jnp.zeros((num_envs, env.action_size), jnp.float32)
@@ -137,7 +164,7 @@ def bench_render(env, name: str, num_envs: int, repeats: int = 5,
   ray_rate = None
   if with_mjx_ray:
     model = env.mjx_model
-    exclude = int(getattr(env, '_base_body', -1))  # the robot's own body
+    exclude = int(getattr(env, '_base_body', -1))  # the Turtlebot's own body (-1: none)
 
     def one(d):
       origin, dirs = renderer.rays(d)
@@ -203,47 +230,88 @@ def time_training_chunks(trainer, ts, chunks: int):
   return ts, m, compile_s, times
 
 
-def bench_train(env_name: str, num_envs: int, overrides: Sequence[str] = (),
-                chunks: int = 3, env_kwargs: dict | None = None) -> list[Row]:
-  """End-to-end DQN training throughput (act + store + learn), after burn-in."""
-  from mjxnav import dqn, envs
-  from mjxnav.config import apply_overrides
-  env = envs.make(env_name, **(env_kwargs or {}))
-  cfg = apply_overrides(dqn.DQNConfig(num_envs=num_envs, iterations_per_chunk=50,
-                                      burn_in=num_envs * 4, replay_size=max(num_envs * 64, 65_536)),
-                        list(overrides))
-  trainer = dqn.make_train(env, cfg)
-  ts = trainer.init(jax.random.PRNGKey(0))
-  _, _, compile_s, times = time_training_chunks(trainer, ts, chunks)
-  dt = statistics.median(times)
-  steps = cfg.steps_per_chunk / dt
-  ups = cfg.iterations_per_chunk * cfg.updates_per_iteration / dt
-  note = (f'K={cfg.updates_per_iteration} B={cfg.batch_size} '
-          f'replay ratio {cfg.replay_ratio:.2g}; {ups:,.0f} updates/s')
-  return [Row('train', env_name, num_envs, steps, 'env-steps/s', compile_s, note=note,
-              peak_mem_mb=peak_memory_mb())]
+def _bench_config(cfg: dqn.DQNConfig, num_envs: int) -> dqn.DQNConfig:
+  """`cfg` at `num_envs` envs, with a replay sized for a benchmark (DQN)."""
+  return dataclasses.replace(cfg, num_envs=num_envs, burn_in=num_envs * 4,
+                             replay_size=max(num_envs * 64, 65_536),
+                             iterations_per_chunk=max(1, 50 // cfg.rollout_steps)
+                             if cfg.algorithm == 'pqn' else 50)
 
 
-def bench_meta(env_name: str, num_envs: int, n_steps: int = 10, low: Sequence[Any] | None = None,
-               repeats: int = 3, env_kwargs: dict | None = None) -> list[Row]:
+def bench_train(env, env_name: str, num_envs: int, configs: dict[str, dqn.DQNConfig],
+                chunks: int = 3, env_rate: float | None = None) -> list[Row]:
+  """End-to-end training throughput of each learner (act + learn; DQN after burn-in),
+  with the ratio to `env_rate` (the env step of the same run) where given."""
+  rows = []
+  for name, base in configs.items():
+    cfg = _bench_config(base, num_envs)
+    trainer = dqn.make_train(env, cfg)
+    ts = trainer.init(jax.random.PRNGKey(0))
+    _, _, compile_s, times = time_training_chunks(trainer, ts, chunks)
+    dt = statistics.median(times)
+    steps = cfg.steps_per_chunk / dt
+    ups = cfg.iterations_per_chunk * _updates_per_iteration(cfg) / dt
+    rows.append(Row('train', env_name, num_envs, steps, 'env-steps/s', compile_s,
+                    steps / env_rate if env_rate else None,
+                    note=f'{name}: {_describe(cfg)}; {ups:,.0f} updates/s' +
+                    ('; ratio: / env step' if env_rate else ''), peak_mem_mb=peak_memory_mb()))
+  return rows
+
+
+def _updates_per_iteration(cfg: dqn.DQNConfig) -> int:
+  return cfg.epochs * cfg.minibatches if cfg.algorithm == 'pqn' else cfg.updates_per_iteration
+
+
+def _describe(cfg: dqn.DQNConfig) -> str:
+  if cfg.algorithm == 'pqn':
+    return (f'T={cfg.rollout_steps} epochs={cfg.epochs} minibatches={cfg.minibatches} '
+            f'({cfg.rollout_samples // cfg.minibatches:,} samples each)')
+  return f'K={cfg.updates_per_iteration} B={cfg.batch_size} replay ratio {cfg.replay_ratio:.2g}'
+
+
+def bench_profile(env, env_name: str, num_envs: int, configs: dict[str, dqn.DQNConfig],
+                  repeats: int = 5) -> list[Row]:
+  """Where each learner's iteration goes (`dqn.Trainer.parts`): acting against
+  learning, in microseconds per env step, each a share of the whole iteration."""
+  rows = []
+  for name, base in configs.items():
+    cfg = _bench_config(base, num_envs)
+    trainer = dqn.make_train(env, cfg)
+    ts = trainer.init(jax.random.PRNGKey(0))
+    ts, _, _, _ = time_training_chunks(trainer, ts, 1)  # DQN: past the burn-in
+    act, learn = trainer.parts['act'], trainer.parts['learn']
+    c_a, t_act, (ts2, data) = time_fn(act, (ts,), repeats)
+    c_l, t_learn, _ = time_fn(learn, (ts2, data), repeats)
+    _, _, _, times = time_training_chunks(trainer, ts, 2)
+    t_iter = statistics.median(times) / cfg.iterations_per_chunk
+    per = 1e6 / cfg.steps_per_iteration  # microseconds per env step
+    for part, t, c, what in (
+        ('act', t_act, c_a, 'Q-net on every env + env step + ' +
+         ('replay add' if cfg.algorithm == 'dqn' else 'Q(lambda) targets')),
+        ('learn', t_learn, c_l, ('replay sampling + K updates (online and target nets)'
+                                 if cfg.algorithm == 'dqn' else 'epochs x minibatch steps')),
+        ('iteration', t_iter, 0.0, 'the whole iteration, inside a chunk')):
+      rows.append(Row('profile', env_name, num_envs, t * per, 'us/env-step', c,
+                      t / t_iter, note=f'{name} {part}: {what}; ratio: share of the iteration'))
+  return rows
+
+
+def bench_meta(env, env_name: str, num_envs: int, n_steps: int = 10,
+               low: Sequence[Any] | None = None, repeats: int = 3) -> list[Row]:
   """The meta-step: N low-level steps with policy inference, in env-steps/s.
 
-  `low`: low-level policies (default: two fresh DQN policies of the paper's network,
-  so inference costs what trained ones cost; the hexapod's gaits for the hexapod).
+  `low`: low-level policies (default: the robot's named behaviours, e.g. the hexapod's
+  gaits; else two fresh Q-networks of the paper's size, so inference costs what trained
+  ones cost).
   """
-  from mjxnav import dqn, envs, hier, runner
-  env = envs.make(env_name, **(env_kwargs or {}))
   if low is None:
-    if hasattr(env, 'named_policies'):
-      low = list(env.named_policies().values())
-    else:
-      spec = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
-      cfg = dqn.DQNConfig()
-      net = dqn.make_network(cfg, env.num_actions, len(spec.shape))
-      low = []
-      for i in range(2):
-        params = net.init(jax.random.PRNGKey(i), jnp.zeros((1,) + spec.shape, spec.dtype))
-        low.append(runner.GreedyPolicy(f'pi{i + 1}', net, params))
+    low = list(named_policies(env).values())
+  if not low:
+    spec = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
+    net = dqn.make_network(dqn.DQNConfig(), env.num_actions, len(spec.shape))
+    low = [dqn.GreedyPolicy(f'pi{i + 1}', net,
+                            net.init(jax.random.PRNGKey(i), jnp.zeros((1,) + spec.shape, spec.dtype)))
+           for i in range(2)]
   meta = hier.MetaEnv(env, low, n_steps)
   states = _batched_reset(meta, num_envs)
   acts = jnp.arange(num_envs, dtype=jnp.int32) % meta.num_actions
@@ -255,27 +323,32 @@ def bench_meta(env_name: str, num_envs: int, n_steps: int = 10, low: Sequence[An
 
 
 def run(env_names: Sequence[str], num_envs: Sequence[int], sections: Sequence[str],
-        json_path: str | None = None, train_overrides: Sequence[str] = (),
+        json_path: str | None = None, train_configs: dict[str, dqn.DQNConfig] | None = None,
         n_steps: int = 10, env_kwargs: dict | None = None) -> list[Row]:
   """All asked-for sections for every env and batch size (envs built with the config
-  overrides `env_kwargs`); prints as it goes."""
-  from mjxnav import envs
+  overrides `env_kwargs`); prints as it goes. `train_configs`: the learners of the train
+  and profile sections (default `learner_configs(('dqn', 'pqn'))`)."""
+  configs = train_configs or learner_configs(('dqn', 'pqn'))
   rows: list[Row] = []
   print(f'device: {device_description()}, jax {jax.__version__}')
   for name in env_names:
     env = envs.make(name, **(env_kwargs or {}))
     for n in num_envs:
       new: list[Row] = []
+      env_rate = None
       if 'physics' in sections or 'env' in sections:
         new += bench_physics_and_env(env, name, n)
+        env_rate = new[-1].value
       if 'render' in sections and getattr(env, 'renderer', None) is not None:
         # Per-pixel mjx.ray holds envs x pixels x geoms distances (3.3 GB at 8,192
         # envs on the compound course): beyond that it is skipped.
         new += bench_render(env, name, n, with_mjx_ray=n <= 8192)
       if 'meta' in sections:
-        new += bench_meta(name, n, n_steps, env_kwargs=env_kwargs)
-      if 'train' in sections and hasattr(env, 'num_actions'):
-        new += bench_train(name, n, train_overrides, env_kwargs=env_kwargs)
+        new += bench_meta(env, name, n, n_steps)
+      if 'train' in sections:
+        new += bench_train(env, name, n, configs, env_rate=env_rate)
+      if 'profile' in sections:
+        new += bench_profile(env, name, n, configs)
       print_table(new)
       rows += new
       if json_path:

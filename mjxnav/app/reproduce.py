@@ -1,0 +1,152 @@
+"""`mjxnav reproduce`: the whole Turtlebot table in one resumable command.
+
+Stages, in order, each into its own directory of OUT:
+  pi1     the brick behaviour, trained across TRAIN layouts of the brick courses
+  pi2     the dark behaviour, likewise on the dark courses
+  single  one policy trained across TRAIN layouts of the compound course (same budget)
+  meta    the meta-policy sequencing pi1 and pi2 across TRAIN compound layouts, at N
+  table   on HELDOUT compound layouts (no policy trained or selected on them): every
+          row of the paper's table (`table/sweep_layouts.md`, the layouts as the
+          samples of the paired intervals), the N sweep beside it (`table/sweep_n*`),
+          and pi1 / pi2 alone on HELDOUT layouts of their own elementary courses and of
+          the compound course painted in their own theme (`elementary/`)
+Training evaluations pick each policy's best checkpoint on VAL layouts, from the start.
+
+`OUT/stages.json` records each finished stage (wall time, env steps, best evaluation):
+run again, finished stages are skipped, a stage in progress resumes from its last
+checkpoint (`dqn.train`'s exact resume), an evaluation reads back what it evaluated.
+`OUT/protocol.json` holds the layout sets (`presets.Preset.protocol`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Callable
+
+import jax
+
+from mjxnav.app import presets
+from mjxnav.app.runs import LowRun, MetaRun, TableRun, eval_table, train_low, train_meta
+from mjxnav.errors import ConfigError
+from mjxnav.hier import MetaSpec
+
+STAGES = ('pi1', 'pi2', 'single', 'meta', 'table')
+
+
+class _Stages:
+  """OUT/stages.json: what finished, and how long it took."""
+
+  def __init__(self, out: Path):
+    self.path = out / 'stages.json'
+    self.done = json.loads(self.path.read_text()) if self.path.exists() else {}
+
+  def finish(self, stage: str, wall_s: float, **info) -> None:
+    self.done[stage] = {'wall_s': round(wall_s, 1), 'device': str(jax.devices()[0]), **info}
+    tmp = self.path.with_suffix('.tmp')
+    tmp.write_text(json.dumps(self.done, indent=1))
+    tmp.replace(self.path)
+
+
+def _pool(preset: presets.Preset, seeds) -> dict:
+  return {**dict(preset.env_kwargs), 'layout_pool': tuple(seeds)}
+
+
+def low_run(preset: presets.Preset, stage: str, out: Path, time_limit_min=None) -> LowRun:
+  """The training run of stage 'pi1', 'pi2' or 'single'."""
+  env = {'pi1': preset.pi1_env, 'pi2': preset.pi2_env, 'single': preset.compound_env}[stage]
+  seed = 1 + ('pi1', 'pi2', 'single').index(stage)
+  cfg = dataclasses.replace(preset.low, total_steps=preset.low_steps, seed=seed)
+  return LowRun(env, str(out / stage), cfg,
+                env_kwargs={**_pool(preset, preset.train_seeds), 'random_start_fraction': 1.0},
+                eval_env_kwargs={'layout_pool': tuple(preset.val_seeds),
+                                 'random_start_fraction': 0.0},
+                resume=True, time_limit_min=time_limit_min)
+
+
+def meta_run(preset: presets.Preset, out: Path, time_limit_min=None) -> MetaRun:
+  """The training run of stage 'meta' (over the runs of pi1 and pi2 in `out`)."""
+  spec = MetaSpec(preset.compound_env, low=(str(out / 'pi1'), str(out / 'pi2')),
+                  n_steps=preset.n_steps,
+                  env_kwargs={**_pool(preset, preset.train_seeds), 'random_start_fraction': 1.0},
+                  eval_env_kwargs={'layout_pool': tuple(preset.val_seeds),
+                                   'random_start_fraction': 0.0})
+  cfg = dataclasses.replace(preset.meta, total_steps=preset.meta_steps, seed=0)
+  return MetaRun(spec, str(out / 'meta'), cfg, resume=True, time_limit_min=time_limit_min)
+
+
+def table_runs(preset: presets.Preset, out: Path) -> list[tuple[str, TableRun]]:
+  """The evaluations of stage 'table': the compound table on HELDOUT layouts with the
+  N sweep, then each elementary policy on HELDOUT layouts of its own courses."""
+  image = dict(preset.env_kwargs)
+  runs = [('compound', TableRun(
+      preset.compound_env, str(out / 'table'), meta=str(out / 'meta'), single=str(out / 'single'),
+      n_steps=preset.n_steps, episodes=preset.episodes, env_kwargs=image,
+      course_seeds=preset.heldout_seeds, sweep_n=preset.sweep_n,
+      sweep_episodes=preset.episodes, video=False))]
+  for i, name in enumerate(('pi1', 'pi2')):
+    for env in (preset.elementary_envs[i], (preset.pi1_env, preset.pi2_env)[i]):
+      runs.append((f'{name} on {env}', TableRun(
+          env, str(out / 'elementary' / f'{name}-{env}'), low=(str(out / name),),
+          episodes=preset.episodes, env_kwargs=image, course_seeds=preset.heldout_seeds,
+          sweep_episodes=preset.episodes, video=False)))
+  return runs
+
+
+def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
+        time_limit_min: float | None = None, log: Callable[[str], None] = print,
+        progress: bool = True) -> dict:
+  """Runs (or resumes) the reproduction into `out_dir`; returns stages.json's record.
+
+  `stages`: only these (default all, in order). `time_limit_min`: stop cleanly (the
+  stage in progress saves) once this much wall time has passed; run again to go on.
+  """
+  preset = presets.PRESETS[preset] if isinstance(preset, str) else preset
+  stages = list(stages or STAGES)
+  bad = [s for s in stages if s not in STAGES]
+  if bad:
+    raise ConfigError(f'unknown stages {", ".join(bad)}; the stages are {", ".join(STAGES)}')
+  out = Path(out_dir)
+  out.mkdir(parents=True, exist_ok=True)
+  (out / 'protocol.json').write_text(json.dumps(preset.protocol(), indent=1))
+  record = _Stages(out)
+  started = time.perf_counter()
+  left = lambda: (None if time_limit_min is None
+                  else max(time_limit_min - (time.perf_counter() - started) / 60, 1e-3))
+  for i, stage in enumerate(s for s in STAGES if s in stages):
+    if stage in record.done:
+      log(f'[{i + 1}/{len(stages)}] {stage}: done before ({record.done[stage]["wall_s"]:.0f} s)')
+      continue
+    log(f'[{i + 1}/{len(stages)}] {stage} ...')
+    t0 = time.perf_counter()
+    if stage == 'table':
+      info = _table(preset, out, log)
+    else:
+      res = (train_meta(meta_run(preset, out, left()), progress=progress, log=log)
+             if stage == 'meta' else
+             train_low(low_run(preset, stage, out, left()), progress=progress, log=log))
+      info = {'env_steps': res.env_steps, 'best': res.best}
+      if res.interrupted:
+        log(f'{stage}: stopped at {res.env_steps:,} steps; run again to go on')
+        return record.done
+    wall = time.perf_counter() - t0
+    record.finish(stage, wall, **info)
+    log(f'[{i + 1}/{len(stages)}] {stage}: {wall:.0f} s')
+  _summary(record.done, log)
+  return record.done
+
+
+def _table(preset: presets.Preset, out: Path, log) -> dict:
+  files = []
+  for what, table in table_runs(preset, out):
+    log(f'  table: {what}')
+    files += eval_table(table)['files']
+  return {'files': files, 'heldout_seeds': list(preset.heldout_seeds)}
+
+
+def _summary(done: dict, log) -> None:
+  total = sum(v['wall_s'] for v in done.values())
+  log('stage times: ' + ', '.join(f'{k} {v["wall_s"]:.0f} s' for k, v in done.items()) +
+      f'; {total / 60:.1f} min in all')
