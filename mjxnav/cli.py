@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
+import json
 import math
 import os
 import sys
@@ -172,7 +174,6 @@ def _log(msg):
 
 # ---------------------------------------------------------------- commands
 def cmd_envs(args):
-  import importlib.util
   from mjxnav import envs
   specs = envs.registered_envs()
   width = max(len(s.name) for s in specs)
@@ -220,7 +221,6 @@ def cmd_plot(args):
 
 
 def cmd_eval(args):
-  import json
   from mjxnav import app
   res = app.evaluate_policy(args.env, args.policy, parse_env_overrides(args.env_set),
                             episodes=args.episodes, seed=args.seed)

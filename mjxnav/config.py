@@ -19,6 +19,8 @@ import types
 import typing
 from typing import Any, Sequence
 
+import numpy as np
+
 from mjxnav.errors import ConfigError
 
 __all__ = ['Check', 'field', 'validate', 'Validated', 'check_of', 'apply_overrides', 'build',
@@ -108,24 +110,12 @@ def _scalar_problem(typ, v) -> str | None:
   if typ is bool:
     return None if isinstance(v, bool) else 'true or false'
   if typ is int:
-    ok = isinstance(v, int) and not isinstance(v, bool)
-    try:  # numpy integers
-      import numpy as np
-      ok = ok or isinstance(v, np.integer)
-    except ImportError:  # pragma: no cover
-      pass
+    ok = (isinstance(v, int) and not isinstance(v, bool)) or isinstance(v, np.integer)
     return None if ok else 'an integer'
   if typ is float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-      try:
-        import numpy as np
-        if isinstance(v, np.floating | np.integer):
-          v = float(v)
-        else:
-          return 'a number'
-      except ImportError:  # pragma: no cover
-        return 'a number'
-    return None if math.isfinite(v) else 'a finite number'
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+      return 'a number'
+    return None if math.isfinite(float(v)) else 'a finite number'
   if typ is str:
     return None if isinstance(v, str) else 'a string'
   return None  # other types: the config checks them itself

@@ -23,6 +23,7 @@ from typing import Any
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mjxnav.errors import ConfigError
@@ -137,7 +138,6 @@ def is_primary() -> bool:
 # -------------------------------------------------------------- host-side agreement
 
 def _allgather(x: np.ndarray) -> np.ndarray:
-  from jax.experimental import multihost_utils
   return np.asarray(multihost_utils.process_allgather(np.asarray(x), tiled=False))
 
 

@@ -8,6 +8,8 @@ from typing import Sequence
 
 import numpy as np
 
+from mjxnav import arena
+
 
 def pyplot():
   import matplotlib
@@ -61,9 +63,8 @@ def course_figure(course, title: str = '', frames: Sequence[tuple[str, np.ndarra
     ax.arrow(x, y, 0.2 * np.cos(yaw), 0.2 * np.sin(yaw), width=0.015, color='red')
   if hasattr(course, 'regions'):   # a maze course: its themes
     from matplotlib.patches import Patch
-    from mjxnav.arena import THEMES
     handles = [Patch(color=np.array(t.floor_rgb) / 255, label=f'region {i}: {t.name}')
-               for i, t in enumerate(THEMES) if i in set(course.regions.tolist())]
+               for i, t in enumerate(arena.THEMES) if i in set(course.regions.tolist())]
     ax.legend(handles=handles, loc='best', fontsize=8)
     ax.set_title(title or f'course {course.spec.name} (seed {course.seed})')
   else:                            # others label what they draw (the hexapod's block)
@@ -115,7 +116,6 @@ def episode_ends(course, ends: Sequence[tuple[str, np.ndarray, np.ndarray, np.nd
   Each end is (title, end_xy float (E, 2), end_progress float (E,), success (E,),
   end_active int (E,)); `course` has `draw(ax)`, `length` and `region_spans()`.
   """
-  from mjxnav import arena
   plt = pyplot()
   cols = min(maps_per_row, len(ends))
   rows = -(-len(ends) // cols)

@@ -375,3 +375,97 @@ def test_several_seeds_vmapped():
   ev = trainer.evaluate(ts.params, jax.random.PRNGKey(0), 8)
   assert ev['success_rate'].shape == (2,)
   assert trainer.env_steps(ts) == 2 * PROBE['num_envs'] * PROBE['iterations_per_chunk']
+
+
+# ------------------------------------------------------------------------- PQN
+
+def test_lambda_returns_by_hand():
+  """G_t = r_t + d_t (1 - term_t) [(1 - l) q_t + l G_{t+1}], cut (l = 0) where asked
+  and at the rollout's end; one env, gamma 0.5, lambda 0.5."""
+  r = jnp.array([1.0, 2.0, 3.0, 4.0])
+  d = jnp.full(4, 0.5)
+  term = jnp.array([0.0, 0.0, 1.0, 0.0])
+  cut = jnp.array([0.0, 0.0, 1.0, 1.0])
+  q_next = jnp.array([10.0, 20.0, 30.0, 40.0])
+  g3 = 4 + 0.5 * 40                       # the rollout's last: bootstrap alone
+  g2 = 3.0                                # terminal: no bootstrap
+  g1 = 2 + 0.5 * (0.5 * 20 + 0.5 * g2)
+  g0 = 1 + 0.5 * (0.5 * 10 + 0.5 * g1)
+  _allclose(dqn.lambda_returns(r, d, term, cut, q_next, 0.5), [g0, g1, g2, g3])
+  # lambda = 0: one-step targets; lambda = 1: Monte Carlo up to a cut.
+  _allclose(dqn.lambda_returns(r, d, term, cut, q_next, 0.0), r + d * (1 - term) * q_next)
+  mc1 = 2 + 0.5 * g2
+  _allclose(dqn.lambda_returns(r, d, term, cut, q_next, 1.0)[:2], [1 + 0.5 * mc1, mc1])
+
+
+def test_rollout_targets_cut_at_episode_ends_and_mask_resets_and_faults():
+  """Items of one env (time-major): an episode truncated at t = 1 (bootstrap from the
+  frame it ended on), the reset step t = 2 (masked), a fault at t = 3 (masked, and
+  t = 2's chain does not reach it), t = 4 the rollout's last."""
+  T = 5
+  col = lambda *v: jnp.array(v, jnp.float32)[:, None]
+  items = {'reward': col(1, 1, 0, 0, 1), 'discount': jnp.full((T, 1), 0.9),
+           'done': col(0, 1, 0, 1, 0), 'terminal': col(0, 0, 0, 1, 0),
+           'skip': col(0, 0, 1, 0, 0), 'fault': col(0, 0, 0, 1, 0)}
+  q_t = jnp.stack([jnp.full((1, 2), v) for v in (5.0, 6.0, 7.0, 8.0, 9.0)])  # (T, 1, 2)
+  q_last = jnp.full((1, 2), 10.0)
+  g, valid = dqn.rollout_targets(items, q_t, q_last, 0.5, reward_scale=2.0)
+  _allclose(valid[:, 0], [1, 1, 0, 0, 1])
+  g1 = 2 + 0.9 * 7.0                      # truncated: max Q of the frame after, alone
+  g0 = 2 + 0.9 * (0.5 * 6.0 + 0.5 * g1)
+  g4 = 2 + 0.9 * 10.0
+  _allclose(g[:, 0], [g0, g1, 0, 0, g4])
+
+
+PQN = dict(algorithm='pqn', total_steps=10**6, num_envs=32, rollout_steps=4, epochs=2,
+           minibatches=4, iterations_per_chunk=25, learning_rate=3e-3,
+           epsilon_decay_steps=1600, epsilon_end=0.1, mlp_features=(32,), hidden=32,
+           episode_length=8, max_grad_norm=10.0)
+
+
+@pytest.mark.parametrize('name,env_kw,cfg_kw,obs,q_star', [
+    ('probe-obs-action', {}, dict(epsilon_end=0.5), [[1.], [-1.]], [[-1., 1.], [1., -1.]]),
+    ('probe-discount', {}, dict(discount=0.5), [[0.], [1.]], [[0.5], [1.]]),
+    # SMDP: the first step lasts 3 low-level steps.
+    ('probe-discount', dict(duration=(3, 1)), dict(discount=0.5, discount_mode='smdp'),
+     [[0.], [1.]], [[0.125], [1.]]),
+    # Time limits bootstrap (the lambda chain is cut at the truncation).
+    ('probe-continuing', {}, dict(discount=0.5, episode_length=5, learning_rate=1e-2),
+     [[0.]], [[2.]]),
+    ('probe-fault', {}, {}, [[0.]], [[1.]]),
+])
+def test_pqn_learns_optimal_q(name, env_kw, cfg_kw, obs, q_star):
+  env = mjxnav.make(name, **env_kw)
+  trainer = dqn.make_train(env, dqn.DQNConfig(**{**PQN, **cfg_kw}))
+  ts = trainer.init(jax.random.PRNGKey(0))
+  for _ in range(6):
+    ts, m = trainer.run_chunk(ts)
+  q = trainer.policy_q(ts.params, jnp.array(obs, jnp.float32))
+  np.testing.assert_allclose(np.asarray(q), q_star, atol=0.05)
+  m = jax.device_get(m)
+  assert np.isfinite(m['loss']) and m['learning_frac'] == 1.0
+  assert trainer.buffer is None and ts.target_params is None  # no replay, no target net
+  if name == 'probe-fault':
+    assert m['faults'] > 0 and m['valid_frac'] < 1.0
+
+
+def test_pqn_pixel_probe_learns_to_see():
+  env = mjxnav.make('probe-pixel-corridor')
+  cfg = dqn.DQNConfig(**{**PQN, **{k: PIXEL[k] for k in (
+      'conv_features', 'conv_kernels', 'conv_strides', 'hidden', 'discount', 'episode_length')},
+      'learning_rate': 1e-3, 'epsilon_decay_steps': 10_000, 'rollout_steps': 8})
+  trainer = dqn.make_train(env, cfg)
+  ts = trainer.init(jax.random.PRNGKey(0))
+  for _ in range(8):
+    ts, _ = trainer.run_chunk(ts)
+  ev = jax.device_get(trainer.evaluate(ts.params, jax.random.PRNGKey(7), 256))
+  assert ev['success_rate'] >= 0.9, ev
+  assert 'LayerNorm_0' in ts.params['params']  # PQN's torso
+
+
+def test_pqn_minibatches_must_split_the_envs():
+  with pytest.raises(ConfigError, match='minibatches'):
+    dqn.DQNConfig(algorithm='pqn', num_envs=10, rollout_steps=1, minibatches=4)
+  with pytest.raises(ConfigError, match='minibatches'):
+    dqn.make_train(mjxnav.make('probe-constant'),
+                   dqn.DQNConfig(algorithm='pqn', num_envs=6, rollout_steps=2, minibatches=4))

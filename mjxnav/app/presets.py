@@ -15,6 +15,7 @@ import dataclasses
 
 from mjxnav.config import Validated, field
 from mjxnav.dqn import DQNConfig
+from mjxnav.errors import ConfigError
 
 TRAIN_SEEDS = tuple(range(1000, 1256))
 VAL_SEEDS = tuple(range(900, 908))
@@ -80,7 +81,6 @@ class Preset(Validated):
     for a, b in (('train', 'val'), ('train', 'heldout'), ('val', 'heldout')):
       both = sets[a] & sets[b]
       if both:
-        from mjxnav.errors import ConfigError
         raise ConfigError(f'the {a} and {b} layouts must be disjoint; both hold {sorted(both)}')
 
   def protocol(self) -> dict:

@@ -64,6 +64,10 @@ def make(s: Setup) -> trainer.Trainer:
 
   def minibatch(learner, batch):
     obs, action, target, valid = batch
+    # Masked samples' frames are zeroed before the network: a faulted frame's NaN would
+    # reach the gradient through the activations even at weight 0.
+    obs = jnp.where(valid.reshape(valid.shape + (1,) * (obs.ndim - 1)) > 0, obs,
+                    jnp.zeros_like(obs))
     params, opt_state, m = trainer.gradient_step(
         s, learner['params'], learner['opt_state'], q_loss, obs, action, target, valid, apply,
         cfg.huber_delta, AXIS)

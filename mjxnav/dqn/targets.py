@@ -188,8 +188,9 @@ def lambda_returns(r_t: jax.Array, discount_t: jax.Array, terminal_t: jax.Array,
   """
   def step(g_tp1, x):
     r, d, term, cut, q_next = x
-    lam = jnp.where(cut > 0, 0.0, lambda_)
-    g = r + d * (1.0 - term) * ((1.0 - lam) * q_next + lam * g_tp1)
+    # `where`, not products: a masked neighbour's value may be NaN (a faulted frame).
+    boot = jnp.where(cut > 0, q_next, (1.0 - lambda_) * q_next + lambda_ * g_tp1)
+    g = r + jnp.where(term > 0, 0.0, d * boot)
     return g, g
 
   _, g_t = jax.lax.scan(step, q_next_t[-1], (r_t, discount_t, terminal_t, cut_t, q_next_t),

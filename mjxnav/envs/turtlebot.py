@@ -213,19 +213,26 @@ class TurtlebotEnv(base.MjxEnv):
     self._action_reward = jnp.array([5.0, 1.0, 1.0], jnp.float32)
     self._site = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_SITE, 'lidar')
     self._base_body = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, 'base')
-    self._renderer = None
-    if c.obs in ('rgb', 'gray'):
-      self._renderer = Renderer.build(mj_model, 'front', c.width, c.height,
-                                      method=c.render_method, exclude_bodies=('base',),
-                                      shading=c.render_shading)
-    elif c.obs == 'lidar':
-      self._renderer = Renderer.build(mj_model, 'front', 8, 6, method=c.render_method,
-                                      exclude_bodies=('base',))
-    n_start = max(1, int(np.floor(c.random_start_fraction * (self.course.n - 2))) + 1)
-    poses = [self.course.start_pose(k) for k in self._start_cells(n_start)]
-    self._start_xy = jnp.asarray(np.array([p[0] for p in poses]), jnp.float32)
-    self._start_yaw = jnp.asarray(np.array([p[1] for p in poses]), jnp.float32)
+    self._renderer = self._make_renderer(mj_model)
+    self._start_xy, self._start_yaw = self._start_poses(self.course)
     self._qpos0, self._quat0 = _settled_pose(mj_model)
+
+  def _make_renderer(self, mj_model: mujoco.MjModel):
+    c = self.config
+    if c.obs in ('rgb', 'gray'):
+      return Renderer.build(mj_model, 'front', c.width, c.height, method=c.render_method,
+                            exclude_bodies=('base',), shading=c.render_shading)
+    # The LIDAR casts densely; a small camera serves `render` views of a LIDAR env.
+    return Renderer.build(mj_model, 'front', 8, 6, method=c.render_method,
+                          exclude_bodies=('base',))
+
+  def _start_poses(self, course: arena.Course) -> tuple[jax.Array, jax.Array]:
+    """Start positions (S, 2) and headings (S,) of the cells a reset may start in."""
+    c = self.config
+    n_start = max(1, int(np.floor(c.random_start_fraction * (course.n - 2))) + 1)
+    poses = [course.start_pose(k) for k in self._start_cells(n_start)]
+    return (jnp.asarray(np.array([p[0] for p in poses]), jnp.float32),
+            jnp.asarray(np.array([p[1] for p in poses]), jnp.float32))
 
   # ------------------------------------------------------------- layouts as data
   def layout_arrays(self) -> dict[str, Any]:
@@ -239,6 +246,23 @@ class TurtlebotEnv(base.MjxEnv):
     return {'course': dict(self.course.arrays), 'geom_pos': self.mjx_model.geom_pos,
             'renderer': self._renderer, 'start_xy': self._start_xy,
             'start_yaw': self._start_yaw}
+
+  def layout_arrays_of(self, course_seed: int) -> dict[str, Any]:
+    """`layout_arrays()` of layout `course_seed` of this env's course at its pad, as an
+    env built for it has them, without building that env (no MJX model, no settling:
+    the walls are all that differ, and they take no part in physics)."""
+    self._check_layouts_as_data()
+    return self._other_layout(course_seed)
+
+  def _other_layout(self, course_seed: int) -> dict[str, Any]:
+    c = self.config
+    course = arena.make_course(c.course, course_seed, tuple(c.layout_pad))
+    mj_model = self._build_model(course)
+    start_xy, start_yaw = self._start_poses(course)
+    return {'course': dict(course.arrays),
+            'geom_pos': jnp.asarray(mj_model.geom_pos, self.mjx_model.geom_pos.dtype),
+            'renderer': self._make_renderer(mj_model), 'start_xy': start_xy,
+            'start_yaw': start_yaw}
 
   @contextlib.contextmanager
   def use_layout(self, arrays: dict[str, Any]):
@@ -446,9 +470,8 @@ class LayoutPoolEnv(TurtlebotEnv):
       pads = [arena.padding_for(config.course, s) for s in pool]
       pad = (max(p.grid_shape[0] for p in pads), max(p.grid_shape[1] for p in pads),
              max(p.n_walls for p in pads))
-    one = lambda seed: dataclasses.replace(config, course_seed=seed, layout_pad=pad, layout_pool=())
-    super().__init__(one(pool[0]))
-    tables = [self._layout_arrays()] + [TurtlebotEnv(one(s))._layout_arrays() for s in pool[1:]]
+    super().__init__(dataclasses.replace(config, course_seed=pool[0], layout_pad=pad, layout_pool=()))
+    tables = [self._layout_arrays()] + [self._other_layout(s) for s in pool[1:]]
     # 2D textures: every layout's in one array, each layout's renderer pointing at its
     # block by offset (a gather per env of whole texture arrays would copy them per step).
     n_texels = int(tables[0]['renderer'].texels.shape[0])
