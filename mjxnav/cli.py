@@ -295,7 +295,8 @@ def cmd_demo(args):
 
 def cmd_reproduce(args):
   from mjxnav.app import reproduce
-  reproduce.run(args.out, args.preset, stages=args.stages, log=_log)
+  reproduce.run(args.out, args.preset, stages=args.stages, time_limit_min=args.time_limit,
+                log=_log, progress=not args.no_progress)
 
 
 # ---------------------------------------------------------------- the parser
@@ -491,6 +492,10 @@ def build_parser() -> argparse.ArgumentParser:
                       'on one GPU')
   s.add_argument('--stages', nargs='+', choices=('pi1', 'pi2', 'single', 'meta', 'table'),
                  help='only these stages (default: all, in order)')
+  s.add_argument('--time-limit', type=number(0.0), metavar='MINUTES',
+                 help='stop cleanly after this much wall time (the stage in progress saves); '
+                      'the same command goes on from there')
+  s.add_argument('--no-progress', action='store_true', help='no progress bars')
   s.add_argument('--out', required=True, help='output directory')
   s.set_defaults(fn=cmd_reproduce)
   return p

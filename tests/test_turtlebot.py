@@ -459,10 +459,10 @@ def test_layouts_as_data_play_as_envs_built_for_them(monkeypatch, tmp_path):
   pad = arena.padding_for('tiny-compound', 3).as_tuple()
   own = evaluation.make_evaluator(*build('turtlebot-tiny-compound', None, 2, None, None,
                                    {**opts, 'course_seed': 3, 'layout_pad': pad})[:2], 4,
-                            keep_traces=1)(jax.random.PRNGKey(0))
+                            keep_traces=0)(jax.random.PRNGKey(0))
   for name, r in own.items():
     for field in ('returns', 'success', 'length', 'collision', 'end_xy', 'end_progress',
-                  'trace_xy', 'trace_active', 'trace_region'):
+                  'end_active'):
       np.testing.assert_array_equal(getattr(saved['layout3'][name], field), getattr(r, field),
                                     f'{name} {field}')
   # The two layouts part (layout 3 turns a cell sooner): the evaluator did play layout

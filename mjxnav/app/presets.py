@@ -55,7 +55,8 @@ class Preset(Validated):
     low_steps, meta_steps: their budgets (env steps; meta-steps).
     n_steps: N, of training and of the headline row; sweep_n: the N sweep beside it.
     env_kwargs: the camera (and other env options) of every env.
-    episodes: per held-out layout and row; n_sweep_episodes: per layout at each N.
+    episodes: per held-out layout and row; n_sweep_episodes: per layout at each N;
+      layout_batch: held-out layouts evaluated at once (batches of layout_batch x episodes).
   """
   name: str
   pi1_env: str
@@ -74,6 +75,7 @@ class Preset(Validated):
   env_kwargs: tuple[tuple[str, object], ...] = ()
   episodes: int = field(1000, ge=1)
   n_sweep_episodes: int = field(256, ge=1)
+  layout_batch: int = field(8, ge=1)
 
   def _check(self):
     sets = {'train': set(self.train_seeds), 'val': set(self.val_seeds),
@@ -118,5 +120,6 @@ PRESETS = {
                        eval_episodes=8, checkpoint_every=256, keep_checkpoints=2,
                        save_replay=True),
         low_steps=4096, meta_steps=1024, n_steps=2, sweep_n=(1, 2),
-        env_kwargs=(('width', 32), ('height', 24)), episodes=8, n_sweep_episodes=4),
+        env_kwargs=(('width', 32), ('height', 24)), episodes=8, n_sweep_episodes=4,
+        layout_batch=2),
 }

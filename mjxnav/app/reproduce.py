@@ -85,13 +85,13 @@ def table_runs(preset: presets.Preset, out: Path) -> list[tuple[str, TableRun]]:
       preset.compound_env, str(out / 'table'), meta=str(out / 'meta'), single=str(out / 'single'),
       n_steps=preset.n_steps, episodes=preset.episodes, env_kwargs=image,
       course_seeds=preset.heldout_seeds, sweep_n=preset.sweep_n,
-      sweep_episodes=preset.episodes, video=False))]
+      sweep_episodes=preset.episodes, layout_batch=preset.layout_batch, video=False))]
   for i, name in enumerate(('pi1', 'pi2')):
     for env in (preset.elementary_envs[i], (preset.pi1_env, preset.pi2_env)[i]):
       runs.append((f'{name} on {env}', TableRun(
           env, str(out / 'elementary' / f'{name}-{env}'), low=(str(out / name),),
           episodes=preset.episodes, env_kwargs=image, course_seeds=preset.heldout_seeds,
-          sweep_episodes=preset.episodes, video=False)))
+          sweep_episodes=preset.episodes, layout_batch=preset.layout_batch, video=False)))
   return runs
 
 

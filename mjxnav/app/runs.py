@@ -69,7 +69,8 @@ class TableRun(Validated):
     policies: only these rows (short names: learned, region, ahead, sight, single, pi1...).
     sweep_n: also these N (`sweep_n.md`); course_seeds: also these layouts
       (`sweep_layouts.md`); sweep_episodes: episodes per row in each (default
-      min(episodes, 512)).
+      min(episodes, 512)); layout_batch: layouts played at once in the layout sweep
+      (`evaluation.sweep_layouts`; a GPU wants thousands of episodes a batch).
     video: write the learned meta-policy's episode video.
   """
   env: str
@@ -86,6 +87,7 @@ class TableRun(Validated):
   sweep_n: tuple[int, ...] = field((), ge=1)
   course_seeds: tuple[int, ...] = field((), ge=0)
   sweep_episodes: int | None = field(None, ge=1)
+  layout_batch: int = field(1, ge=1)
   video: bool = True
 
   def _check(self):
@@ -179,6 +181,7 @@ def eval_table(run: TableRun) -> dict:
   if run.course_seeds:
     evaluation.sweep_layouts(run.env, low, run.meta, run.out, run.course_seeds,
                              single=run.single, episodes=sweep_episodes, seed=run.seed,
-                             env_kwargs=kwargs, n_steps=run.n_steps, policies=policies)
+                             env_kwargs=kwargs, n_steps=run.n_steps, policies=policies,
+                             layout_batch=run.layout_batch)
     rec['files'] += [str(out / 'sweep_layouts.md'), str(out / 'sweep_layouts.png')]
   return rec

@@ -27,7 +27,7 @@ from mjxnav.hier import MetaEnv, Selector
 
 def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_episodes: int,
                    max_meta_steps: int | None = None, keep_traces: int = 4, mesh=None,
-                   layouts: bool = False):
+                   layouts: bool = False, layout_batch: int = 1):
   """Builds one jitted function `run(key) -> {name: arrays}` over all selectors.
 
   Every selector plays `num_episodes` fresh episodes (vmapped) of at most
@@ -39,13 +39,23 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
   `layouts=True`: `run(key, layout)` plays the episodes on `layout`, the
   `layout_arrays()` of an env of the same course padded alike (the low-level env's
   `use_layout`; e.g. the Turtlebot's with `layout_pad`): one compilation serves every
-  such layout, with the same episodes as an env built for that layout.
+  such layout, with the same episodes as an env built for that layout. With
+  `layout_batch` G > 1 it plays G layouts at once (`evaluate_layouts`), G x E episodes
+  a batch, which fills a GPU where E alone does not; a layout's episodes then depend on
+  G (a batch of another size rounds `mjx.step` apart), never on the other layouts.
+
+  With `keep_traces=0` the episodes run in a `while_loop` that ends when the last
+  episode of the batch has ended, not after `max_meta_steps`: the same outcomes (an
+  ended episode is frozen either way), and no step is spent on finished batches.
   """
   if num_episodes < 1:
     raise ConfigError(f'num_episodes must be >= 1, got {num_episodes}')
   if layouts and not meta_env.env.layouts_as_data:
     raise ConfigError(f'{type(meta_env.env).__name__} cannot take its layout as data '
                       '(layouts_as_data is off)')
+  if layout_batch < 1 or (layout_batch > 1 and not layouts):
+    raise ConfigError(f'layout_batch must be >= 1, and > 1 only with layouts=True; got '
+                      f'{layout_batch}')
   steps = int(max_meta_steps or meta_env.episode_length)
   names = tuple(selectors)
   branches = [lambda o, i, k, f=selectors[n]: jnp.asarray(f(o, i, k), jnp.int32) for n in names]
@@ -64,6 +74,7 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
   def layout_episode(which, key):
     k_reset, k_run = jax.random.split(key)
     state = meta_env.reset(k_reset)
+    keys = jax.random.split(k_run, steps)
 
     def body(carry, k):
       state, done, ret, length, coll, succ = carry
@@ -83,25 +94,59 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
       return carry, (tr['xy'], active, tr['region'])
 
     zero = jnp.zeros((), jnp.float32)
-    carry, (xy, active, region) = jax.lax.scan(
-        body, (state, zero, zero, zero, zero, zero), jax.random.split(k_run, steps))
+    carry0 = (state, zero, zero, zero, zero, zero)
+    if keep_traces:
+      carry, (xy, active, region) = jax.lax.scan(body, carry0, keys)
+      traces = (xy.reshape(-1, 2), active.reshape(-1), region.reshape(-1))
+    else:  # no traces to record: stop once the episode has ended (under vmap: all have)
+      _, carry = jax.lax.while_loop(
+          lambda tc: (tc[0] < steps) & (tc[1][1] == 0),
+          lambda tc: (tc[0] + 1, body(tc[1], keys[tc[0]])[0]), (0, carry0))
+      n = meta_env.n_steps * steps
+      traces = (jnp.zeros((n, 2), jnp.float32), jnp.full((n,), -1, jnp.int32),
+                jnp.full((n,), -1, jnp.int32))
     final, _, ret, length, coll, succ = carry
     # Nothing moves after done: the final state is where the episode ended, and its
     # `active` the policy of its last meta-step.
     return (ret, succ, length, coll, *_episode_end(final.pipeline_state), final.info['active'],
-            xy.reshape(-1, 2), active.reshape(-1), region.reshape(-1))
+            *traces)
 
   combos = [(j,) for j in range(len(names))]
-  run = _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts)
+  run = _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts,
+                          layout_batch)
 
   def evaluate(key, layout=None) -> dict[str, EvalResult]:
     if (layout is None) == layouts:
       raise ConfigError('this evaluator takes a layout (made with layouts=True)' if layouts
                         else 'this evaluator plays its env\'s own layout (layouts=False)')
-    raw = run(key, *(() if layout is None else (layout,)))
+    if layout is None:
+      raw = run(key)
+    elif layout_batch == 1:
+      raw = run(key, layout)
+    else:
+      return evaluate_layouts(key, [layout])[0]
     return {n: EvalResult(n, *raw[j]) for j, n in enumerate(names)}
 
+  def evaluate_layouts(key, many: Sequence) -> list[dict[str, EvalResult]]:
+    """`evaluate(key, layout)` of each of `many` layouts, `layout_batch` at a time (the
+    last batch filled up with copies of its first layout, whose results are dropped)."""
+    if not layouts:
+      raise ConfigError('this evaluator plays its env\'s own layout (layouts=False)')
+    out = []
+    for i in range(0, len(many), layout_batch):
+      group = list(many[i:i + layout_batch])
+      if layout_batch == 1:
+        out.append(evaluate(key, group[0]))
+        continue
+      group += [group[0]] * (layout_batch - len(group))
+      raw = run(key, jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *group))
+      for g in range(min(layout_batch, len(many) - i)):
+        out.append({n: EvalResult(n, *(x[g] for x in raw[j])) for j, n in enumerate(names)})
+    return out
+
   evaluate.jitted = run.jitted
+  evaluate.evaluate_layouts = evaluate_layouts
+  evaluate.layout_batch = layout_batch
   return evaluate
 
 
@@ -190,14 +235,14 @@ def _episode_end(inner: State):
   progress = inner.info.get('progress', jnp.float32(jnp.nan))
   return inner.info['xy'].astype(jnp.float32), jnp.asarray(progress, jnp.float32)
 
+
 # Outputs of an evaluated episode that are one per episode (the rest are traces):
 # return, success, length, collision, end xy, end progress, end policy.
-
-
 _PER_EPISODE = 7
 
 
-def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts=False):
+def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts=False,
+                      layout_batch: int = 1):
   """`run(key)` -> per combo a tuple of numpy arrays (the `_PER_EPISODE` outcomes:
   (E, ...); traces: (keep_traces, T, ...)) of `episode(*combo, key_i)` over
   episodes i (`layouts`: `run(key, layout)` of `episode(*combo, key_i, layout)`,
@@ -207,7 +252,9 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts=
   The combos run one after another, each as one batch of its episodes, so a combo's
   outcomes are the same whichever other combos share the call (a batch of another size
   rounds `mjx.step` differently, and physics episodes from one key would part); they
-  repeat for the same episode count and device count.
+  repeat for the same episode count and device count. `layout_batch` G > 1: the layout
+  argument holds G layouts (a leading axis), each played by every episode, and every
+  output gains that leading axis.
   """
   mesh = mesh if mesh is not None else distributed.make_mesh()
   n_dev = distributed.shard_count(mesh)
@@ -223,15 +270,20 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts=
     # every episode), one episode is compiled for all combos, and each combo's physics
     # batch is its episodes alone.
     def combo_rows(combo):
-      res = jax.vmap(lambda k: episode(*combo, k, *layout))(keys)
-      return tuple(res[:_PER_EPISODE]) + tuple(x[:kt] for x in res[_PER_EPISODE:])
+      play = lambda lay: jax.vmap(lambda k: episode(*combo, k, *lay))(keys)
+      if layout_batch == 1:
+        res = play(layout)
+        return tuple(res[:_PER_EPISODE]) + tuple(x[:kt] for x in res[_PER_EPISODE:])
+      res = jax.vmap(lambda one: play((one,)))(layout[0])
+      return tuple(res[:_PER_EPISODE]) + tuple(x[:, :kt] for x in res[_PER_EPISODE:])
 
     res = jax.lax.map(combo_rows, columns)
     return [tuple(x[c] for x in res) for c in range(len(combos))]
 
+  rows = P(None, distributed.AXIS) if layout_batch > 1 else P(distributed.AXIS)
   sharded = distributed.shard_map(
       shard, mesh, in_specs=(P(distributed.AXIS), P()) if layouts else P(distributed.AXIS),
-      out_specs=P(distributed.AXIS))
+      out_specs=rows)
 
   # Results are gathered onto every device (every process can read them).
   @functools.partial(jax.jit, out_shardings=NamedSharding(mesh, P()))
@@ -240,8 +292,10 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts=
     pad = jnp.zeros((padded - num_episodes,) + keys.shape[1:], keys.dtype)
     out = sharded(jnp.concatenate([keys, pad]), *layout)
     # Traces: no padding episode among them when keep_traces > num_episodes.
-    return [tuple(x[:num_episodes] for x in v[:_PER_EPISODE])
-            + tuple(x[:min(keep_traces, num_episodes)] for x in v[_PER_EPISODE:]) for v in out]
+    cut = ((lambda x, n: x[:n]) if layout_batch == 1 else (lambda x, n: x[:, :n]))
+    return [tuple(cut(x, num_episodes) for x in v[:_PER_EPISODE])
+            + tuple(cut(x, min(keep_traces, num_episodes)) for x in v[_PER_EPISODE:])
+            for v in out]
 
   def run(key, *layout):
     return [tuple(np.asarray(x) for x in v) for v in jax.device_get(jitted(key, *layout))]

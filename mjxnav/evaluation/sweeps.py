@@ -105,8 +105,8 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
 def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir: str,
                   course_seeds: Sequence[int], single: str | None = None,
                   episodes: int = 256, seed: int = 0, env_kwargs: dict | None = None,
-                  n_steps: int | None = None,
-                  policies: Sequence[str] | None = None) -> dict[str, Any]:
+                  n_steps: int | None = None, policies: Sequence[str] | None = None,
+                  layout_batch: int = 1) -> dict[str, Any]:
   """The table's selectors on other layouts of the course (`course_seed`s), e.g.
   layouts no policy trained on: does sequencing generalise where a single policy
   trained on one layout may have learned that layout by heart?
@@ -128,8 +128,9 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   layout's episodes go to layouts/layout{seed}.npz: run again into the same `out_dir`
   (interrupted, or with more layouts), a layout evaluated before with the same
   policies (checkpoints unchanged) and settings is read back, not evaluated again
-  (and loads no policy). Returns {'rows': [...],
-  'paired_pooled': {name: ...}}.
+  (and loads no policy). `layout_batch` G > 1: layouts of one pad play G at a time
+  (`make_evaluator`'s; a batch of G x `episodes` fills a GPU), each layout's episodes
+  still saved on their own. Returns {'rows': [...], 'paired_pooled': {name: ...}}.
   """
   course_seeds = check_course_seeds(course_seeds)
   spec = read_meta_spec(meta_dir) if meta_dir else None
@@ -146,19 +147,36 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
       env_name, prints, base_kwargs, n_steps, episodes, seed, policies), indent=1)
   data_course = _layout_course(env_name, base_kwargs)
   evaluators = {}  # layout_pad -> an evaluator taking layouts as data
-  for cs in course_seeds:
+  ahead = {}       # course seed -> results evaluated in the batch of an earlier layout
+  batch = int(layout_batch) if data_course else 1
+
+  def layout_kwargs(cs):
     kwargs = {**base_kwargs, 'course_seed': cs}
     if data_course and 'layout_pad' not in kwargs:
       kwargs['layout_pad'] = arena.padding_for(data_course, cs).as_tuple()
-    key = results_key(env_name, prints, kwargs, n_steps, episodes, seed, policies)
+    return kwargs
+
+  def layout_key(cs):
+    extra = {'layout_batch': batch} if batch > 1 else {}
+    return results_key(env_name, prints, layout_kwargs(cs), n_steps, episodes, seed, policies,
+                       **extra)
+
+  def cache_of(cs):
+    return out / 'layouts' / f'layout{cs}.npz'
+
+  for i, cs in enumerate(course_seeds):
+    kwargs = layout_kwargs(cs)
+    key = layout_key(cs)
     built = {}
 
     def evaluate():
+      if cs in ahead:
+        return ahead.pop(cs)
       if not data_course:
         meta, selectors, _ = build(env_name, low, n_steps, meta_dir, single, kwargs,
                                    policies=policies)
         built['env'] = meta.env
-        return make_evaluator(meta, selectors, episodes, keep_traces=1)(jax.random.PRNGKey(seed))
+        return make_evaluator(meta, selectors, episodes, keep_traces=0)(jax.random.PRNGKey(seed))
       pad = tuple(kwargs['layout_pad'])
       if pad in evaluators:
         built['env'] = _course_env(env_name, kwargs)
@@ -166,11 +184,18 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
         meta, selectors, _ = build(env_name, low, n_steps, meta_dir, single, kwargs,
                                    policies=policies)
         built['env'] = meta.env
-        evaluators[pad] = make_evaluator(meta, selectors, episodes, keep_traces=1,
-                                              layouts=True)
-      return evaluators[pad](jax.random.PRNGKey(seed), built['env'].layout_arrays())
-    res, _ = read_back_or_evaluate(f'layout {cs}', out / 'layouts' / f'layout{cs}.npz', key,
-                                    evaluate)
+        evaluators[pad] = make_evaluator(meta, selectors, episodes, keep_traces=0,
+                                         layouts=True, layout_batch=batch)
+      # The layouts after this one of the same pad that are not on disk yet share its batch.
+      group = [cs] + [s for s in course_seeds[i + 1:]
+                      if tuple(layout_kwargs(s)['layout_pad']) == pad and s not in ahead
+                      and load_results(cache_of(s), layout_key(s)) is None][:batch - 1]
+      env = built['env']
+      arrays = [env.layout_arrays()] + [env.layout_arrays_of(s) for s in group[1:]]
+      results = evaluators[pad].evaluate_layouts(jax.random.PRNGKey(seed), arrays)
+      ahead.update(zip(group[1:], results[1:]))
+      return results[0]
+    res, _ = read_back_or_evaluate(f'layout {cs}', cache_of(cs), key, evaluate)
     by_layout.append(res)
     # Read back, the layout's maps need its course but no policy (seconds each to load).
     env = built['env'] if built else _course_env(env_name, kwargs)
