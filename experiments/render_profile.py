@@ -44,7 +44,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import bench_render  # noqa: E402
-from mjxnav import renderer_pallas  # noqa: E402
+from mjxnav.renderer import pallas as renderer_pallas  # noqa: E402
 from mjxnav.renderer import Renderer  # noqa: E402
 
 _BYTES = {'pred': 1, 's8': 1, 'u8': 1, 's16': 2, 'u16': 2, 'f16': 2, 'bf16': 2,

@@ -27,7 +27,7 @@ from typing import Any, Callable, Sequence
 import jax
 import jax.numpy as jnp
 
-from mjxnav import renderer_pallas
+from mjxnav.renderer import pallas as renderer_pallas
 from mjxnav._mjx import mjx
 
 

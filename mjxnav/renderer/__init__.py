@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxnav import renderer_pallas
+from mjxnav.renderer import pallas as renderer_pallas
 from mjxnav._mjx import mujoco, mjx
 from mjxnav.errors import ConfigError, ModelError, unknown
 
