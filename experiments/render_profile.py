@@ -110,7 +110,7 @@ def main(argv=None):
                  help='time only these variants (e.g. full fused: a short device call)')
   p.add_argument('--baseline', default=None, metavar='MODULE',
                  help='also time the variants of the Renderer in MODULE (e.g. an earlier '
-                      'version of mjxnav/renderer.py), prefixed base_, in the same run')
+                      'version of mjxnav/renderer), prefixed base_, in the same run')
   args = p.parse_args(argv)
 
   m, camera, segs = bench_render.make_scene(f'course:{args.course}', 60)

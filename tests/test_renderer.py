@@ -679,7 +679,7 @@ def test_brick_texture_tiles_and_alternates():
 
 def test_packed_texel_blend_matches_float_lerp_per_channel():
   """The bilinear blend on packed texels equals a float lerp per channel (to 1 level)."""
-  from mjxnav.renderer import _lerp_packed
+  from mjxnav.renderer.shade import lerp_packed as _lerp_packed
   rng = np.random.default_rng(3)
   a, b = rng.integers(0, 256, (2, 500, 3))
   a[0], b[0] = 255, 255                  # the extremes, where a carry would show

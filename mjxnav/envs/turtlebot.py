@@ -501,12 +501,13 @@ class LayoutPoolEnv(TurtlebotEnv):
     tables = [self._layout_arrays()] + [TurtlebotEnv(one(s))._layout_arrays() for s in pool[1:]]
     # 2D textures: every layout's in one array, each layout's renderer pointing at its
     # block by offset (a gather per env of whole texture arrays would copy them per step).
-    n_texels = int(tables[0]['renderer'].texels.shape[0])
-    self._texels = jnp.concatenate([t['renderer'].texels for t in tables])
+    n_texels = int(tables[0]['renderer'].scene.textures.texels.shape[0])
+    self._texels = jnp.concatenate([t['renderer'].scene.textures.texels for t in tables])
     for i, t in enumerate(tables):
       r = t['renderer']
-      t['renderer'] = r.replace(texels=r.texels[:0],
-                                tex_info=r.tex_info.at[..., 0].add(i * n_texels))
+      tex = r.scene.textures.replace(texels=r.scene.textures.texels[:0],
+                                     info=r.scene.textures.info.at[..., 0].add(i * n_texels))
+      t['renderer'] = r.replace(scene=r.scene.replace(textures=tex))
     self._pool = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *tables)
     self.config = dataclasses.replace(config, course_seed=pool[0], layout_pad=pad)
     self.pool = pool
@@ -519,7 +520,9 @@ class LayoutPoolEnv(TurtlebotEnv):
 
   def _pool_layout(self, index):
     arrays = jax.tree.map(lambda x: x[index], self._pool)
-    return {**arrays, 'renderer': arrays['renderer'].replace(texels=self._texels)}
+    r = arrays['renderer']
+    tex = r.scene.textures.replace(texels=self._texels)
+    return {**arrays, 'renderer': r.replace(scene=r.scene.replace(textures=tex))}
 
   def reset(self, rng: jax.Array) -> base.State:
     k_layout, rng = jax.random.split(rng)

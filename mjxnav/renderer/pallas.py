@@ -4,9 +4,9 @@ XLA splits the per-pixel chain of `Renderer.render` (wall or floor hit, texture
 coordinates, mip level, texel gathers, lighting) into some 30 kernels that pass
 ~270 kB of intermediates per 64x48 frame through device memory, 30x the frame itself
 (docs/PERFORMANCE.md). Here one kernel does that chain per pixel, in registers, from
-what the column cast leaves: one record per image column (the wall it meets, as the
-XLA path's `_columns` finds it) and a few per-frame scalars (the camera, the floor
-planes, the lights). It writes only the packed RGB frame.
+what the column cast leaves (`fused_inputs`): one record per image column (the wall
+it meets, as the XLA path's `columns.cast_walls` finds it) and a few per-frame scalars
+(the camera, the floor planes, the lights). It writes only the packed RGB frame.
 
 Scope (checked by `unsupported`): the columns method with one candidate wall layer,
 other visible geoms all planes, directional lights (plus the headlight). Anything else
@@ -27,7 +27,10 @@ import numpy as np
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pltriton
 
-__all__ = ['COL', 'PLANE', 'ENV_BASE', 'unsupported', 'shade']
+from mjxnav.renderer import camera, cast, columns, ops
+from mjxnav.renderer.scene import DIRECTIONAL, PLANE as PLANE_TYPE, TEX_NONE, Rows, frame_table
+
+__all__ = ['COL', 'PLANE', 'ENV_BASE', 'unsupported', 'fused_inputs', 'shade', 'render']
 
 # Per-column record (rows of the (len(COL), W) column input).
 COL = {n: i for i, n in enumerate((
@@ -45,29 +48,23 @@ ENV_BASE = 6
 # envs and 1.56x at 32,768 (more programs to hide the texture gathers' latency;
 # docs/PERFORMANCE.md).
 ROWS = 8
-# mjtGeom and light-type values (as in renderer.py).
-_PLANE_TYPE, _DIRECTIONAL = 0, 1
 
 
 def unsupported(r) -> str | None:
   """Why Renderer `r` cannot use the fused kernel, or None if it can."""
   if r.method != 'columns':
     return f"method is {r.method!r}, the kernel needs 'columns'"
-  layers = r.col_classes[1] if r.col_classes[0] == 'nearest' else len(r.col_classes)
+  layers = columns.n_layers(r.col_classes)
   if layers != 1:
     return f'{layers} candidate wall layers per pixel, the kernel handles 1'
-  if any(r.vis_types[i] != _PLANE_TYPE for i in r.other_vis):
+  if any(r.scene.geoms.types[i] != PLANE_TYPE for i in r.other_vis):
     return 'visible geoms other than wall boxes and planes'
-  if any(light[0] != _DIRECTIONAL for light in r.lights):
+  if any(light.type != DIRECTIONAL for light in r.lights):
     return 'spot or point lights (the kernel shades directional lights and the headlight)'
   w = r.width
   if w & (w - 1):
     return f'image width {w} is not a power of 2 (Triton blocks)'
   return None
-
-
-def _safe(x):
-  return jnp.where(jnp.abs(x) < 1e-20, jnp.where(x < 0, -1e-20, 1e-20), x)
 
 
 def _rint(x):
@@ -94,7 +91,7 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
   e = lambda i: env_ref[i]                                     # scalar
   k, ik, scale, sq = pix_ref[0], pix_ref[1], pix_ref[2], pix_ref[3]   # (ROWS, W)
 
-  # The wall of each column, hit from this pixel's elevation (Renderer._columns).
+  # The wall of each column, hit from this pixel's elevation (columns.cast_walls).
   rz1, rz2 = c('zlo') * ik, c('zhi') * ik
   rzmin, rzmax = jnp.minimum(rz1, rz2), jnp.maximum(rz1, rz2)
   ri, ro = c('ri'), c('ro')
@@ -106,7 +103,7 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
   t_wall = jnp.where(ok, rw, jnp.inf) * sq
   dx, dy, dz = c('hx') * scale, c('hy') * scale, k * scale     # the pixel's unit ray
 
-  # Its surface record (Renderer._wall_records, _material with box faces).
+  # Its surface record (columns.wall_records, shade.material with box faces).
   xl = c('olx') + rw * c('hlx')
   yl = c('oly') + rw * c('hly')
   zl = e(2) + k * rw - c('cz')
@@ -129,7 +126,8 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
   emis, tex = c('emis'), c('tex')
   t = t_wall
 
-  # Planes (Renderer._dense, then _geom_records): the nearest, if nearer than the wall.
+  # Planes (cast.nearest_hit, then surface.geom_records): the nearest, if nearer than
+  # the wall.
   ox, oy, oz = e(0), e(1), e(2)
   tp_best = jnp.full(k.shape, jnp.inf, f32)
   rec = None
@@ -144,7 +142,7 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
     dl0 = dx * m[0][0] + dy * m[1][0] + dz * m[2][0]
     dl1 = dx * m[0][1] + dy * m[1][1] + dz * m[2][1]
     dl2 = dx * m[0][2] + dy * m[1][2] + dz * m[2][2]
-    tp = -olz / _safe(dl2)
+    tp = -olz / ops.safe(dl2)
     p0, p1 = ol0 + tp * dl0, ol1 + tp * dl1
     okp = (dl2 < -1e-15) & (tp >= 0)
     okp &= (q('size0') <= 0) | (jnp.abs(p0) <= q('size0'))
@@ -152,7 +150,7 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
     tp = jnp.where(okp, tp, jnp.inf)
     better = tp < tp_best
     tp_best = jnp.where(better, tp, tp_best)
-    # Record from the world hit point, as _geom_records computes it.
+    # Record from the world hit point, as surface.geom_records computes it.
     tt = jnp.where(jnp.isfinite(tp), tp, 0.0)
     wx, wy, wz = ox + tt * dx - q('px'), oy + tt * dy - q('py'), oz + tt * dz - q('pz')
     pl0 = wx * m[0][0] + wy * m[1][0] + wz * m[2][0]
@@ -170,7 +168,7 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
     emis, tex = sel('emis', emis), sel('tex', tex)
     s_tex, t_tex, ku, kv = sel('s', s_tex), sel('t', t_tex), sel('ku', ku), sel('kv', kv)
 
-  # Shading (Renderer._shade).
+  # Shading (shade.shade).
   hit = jnp.isfinite(t)
   tt = jnp.where(hit, t, 0.0)
   flip = (nx * dx + ny * dy + nz * dz) > 0
@@ -224,7 +222,7 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
     ndl = jnp.maximum(-(nx * e(3) + ny * e(4) + nz * e(5)), 0.0)
     light = [light[i] + amb[i] + dif[i] * ndl for i in range(3)]
   for li, light_cfg in enumerate(r.lights):
-    amb, dif = light_cfg[4], light_cfg[5]
+    amb, dif = light_cfg.ambient, light_cfg.diffuse
     lx, ly, lz = (e(ENV_BASE + 3 * li + i) for i in range(3))
     ndl = jnp.maximum(-(nx * lx + ny * ly + nz * lz), 0.0)
     light = [light[i] + amb[i] + dif[i] * ndl for i in range(3)]
@@ -249,15 +247,14 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
 def pixel_tables(r, rows: int = ROWS) -> jax.Array:
   """Per-pixel constants (4, H', W) float32 of the levelled camera: the slope k, 1/k,
   1/sqrt(1 + k^2) and sqrt(1 + k^2); H' = H rounded up to a multiple of `rows`."""
-  xs, ys = r._pixel_tans()
+  xs, ys = camera.pixel_tans(r)
   norm = np.sqrt(1 + xs.astype(np.float64) ** 2).astype(np.float32)
   k = (ys[:, None] / norm[None, :]).astype(np.float32)
   hp = -(-r.height // rows) * rows
   k = np.concatenate([k, np.repeat(k[-1:], hp - r.height, 0)], 0)
   kk = jnp.asarray(k)
   # The same float32 ops as the XLA path (constant-folded there).
-  ksafe = jnp.where(jnp.abs(kk) < 1e-20, jnp.where(kk < 0, -1e-20, 1e-20), kk)
-  return jnp.stack([kk, 1.0 / ksafe, 1.0 / jnp.sqrt(1 + kk * kk), jnp.sqrt(1 + kk * kk)])
+  return jnp.stack([kk, 1.0 / ops.safe(kk), 1.0 / jnp.sqrt(1 + kk * kk), jnp.sqrt(1 + kk * kk)])
 
 
 def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS,
@@ -276,7 +273,7 @@ def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS,
   n_planes = len(r.other_vis)
   pix = pixel_tables(r, rows)
   hp, w = pix.shape[1], r.width
-  n_levels = int(r.tex_info.shape[1])
+  n_levels = int(r.scene.textures.info.shape[1])
   kernel = lambda *refs: _kernel(*refs, r=r, n_planes=n_planes, n_levels=n_levels,
                                  channels_out=channels_out)
   if channels_out:
@@ -286,8 +283,9 @@ def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS,
     out_shape, out_block = (hp, w), (rows, w)
     out_dtype = jnp.uint32
   full = lambda a: pl.BlockSpec(a.shape, lambda i: (0,) * a.ndim)
-  texels = r.texels.reshape(-1)
-  info = r.tex_info.reshape(-1)
+  tex = r.scene.textures
+  texels = tex.texels.reshape(-1)
+  info = tex.info.reshape(-1)
 
   def call(interpret_, col, env):
     return pl.pallas_call(
@@ -295,12 +293,12 @@ def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS,
         out_shape=jax.ShapeDtypeStruct(out_shape, out_dtype),
         grid=(hp // rows,),
         in_specs=[full(col), full(env), pl.BlockSpec((4, rows, w), lambda i: (0, i, 0)),
-                  full(texels), full(info), full(r.tex_nlev)],
+                  full(texels), full(info), full(tex.nlev)],
         out_specs=pl.BlockSpec(out_block, lambda i: (i,) + (0,) * (len(out_block) - 1)),
         interpret=interpret_,
         # Triton, not Mosaic GPU (the default of some jax versions, which cannot vmap it).
         compiler_params=pltriton.CompilerParams(num_warps=num_warps),
-    )(col, env, pix, texels, info, r.tex_nlev)
+    )(col, env, pix, texels, info, tex.nlev)
 
   if interpret is None:
     packed = jax.lax.platform_dependent(col, env, cuda=lambda c, e: call(False, c, e),
@@ -311,3 +309,57 @@ def shade(r, col, env, interpret: bool | None = None, rows: int = ROWS,
     return packed[:r.height]
   rgba = jax.lax.bitcast_convert_type(packed[:r.height], jnp.uint8)   # little-endian
   return rgba[..., :3]
+
+
+def fused_inputs(r, data):
+  """The kernel's inputs for one frame, from the same column cast as the XLA path
+  (`camera.column_cast`): depth t (P,) float32, the column record (len(COL), W) and
+  the frame scalars (ENV_BASE + 3 per light + len(PLANE) per plane,) float32."""
+  o, cam_mat, xpos, xmat = camera.kinematics(r, data)
+  table = frame_table(r.scene.geoms, data)
+  hdir, _, dirs, fwd, _, (L,), t = camera.column_cast(r, o, cam_mat, xpos, xmat)
+  others = r.other_vis
+  if others:
+    td, _, _ = cast.nearest_hit(r.scene, o, dirs, xpos, xmat, others)
+    t = jnp.where(td < t, td, t)
+  row = Rows(table[jnp.asarray(np.array(r.col_vis, np.int32))[L.j]])     # (W, ROW)
+  mode = row.texmode
+  nside = columns.side_normal(L)                                         # (W, 3)
+  rgb, size = row.rgb, row.size
+  fields = dict(
+      ok=L.ok, ri=L.ri, ro=L.ro, zlo=L.zlo, zhi=L.zhi, olx=L.olx, oly=L.oly, hlx=L.hlx,
+      hly=L.hly, cz=L.cz, xface=L.xface, nsx=nside[:, 0], nsy=nside[:, 1], nsz=nside[:, 2],
+      hx=hdir[:, 0], hy=hdir[:, 1], r=rgb[:, 0], g=rgb[:, 1], b=rgb[:, 2],
+      emis=row.emission, tex=jnp.where(mode == TEX_NONE, -1.0, row.texture),
+      sx=size[:, 0], sy=size[:, 1], sz=size[:, 2], rep0=row.texrepeat0,
+      rep1=row.texrepeat1, uni=row.texuniform)
+  col = jnp.stack([jnp.broadcast_to(jnp.asarray(fields[n], jnp.float32), (r.width,))
+                   for n in COL])
+  env = [o, fwd]
+  for light in r.lights:
+    bmat = data.xmat[light.body].reshape(3, 3).astype(jnp.float32)
+    env.append(ops.normalize(ops.to_world(bmat, jnp.asarray(light.dir, jnp.float32))))
+  for i in others:
+    env.append(_plane_scalars(Rows(table[i])))
+  return t, col, jnp.concatenate(env)
+
+
+def _plane_scalars(pr: Rows):
+  """(len(PLANE),) float32 of one plane's frame-table row."""
+  mode = pr.texmode
+  rgb, size = pr.rgb, pr.size
+  a0, b0, a1, b1 = pr.planar
+  plane = dict(r=rgb[0], g=rgb[1], b=rgb[2], emis=pr.emission,
+               tex=jnp.where(mode == TEX_NONE, -1.0, pr.texture), a0=a0, b0=b0, a1=a1,
+               b1=b1, size0=size[0], size1=size[1])
+  pos, mat = pr.pos, pr.mat_flat                                 # mat row-major
+  plane.update(px=pos[0], py=pos[1], pz=pos[2],
+               **{f'm{a}{b}': mat[3 * a + b] for a in range(3) for b in range(3)})
+  return jnp.stack([jnp.asarray(plane[n], jnp.float32) for n in PLANE])
+
+
+def render(r, data):
+  """`Renderer.render` (no segmentation) shaded by the kernel: rgb (H, W, 3) uint8 and
+  depth (H, W) float32."""
+  t, col, env = fused_inputs(r, data)
+  return shade(r, col, env), t.reshape(r.height, r.width)
