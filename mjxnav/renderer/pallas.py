@@ -29,6 +29,7 @@ from jax.experimental.pallas import triton as pltriton
 
 from mjxnav.renderer import camera, cast, columns, ops
 from mjxnav.renderer.scene import DIRECTIONAL, PLANE as PLANE_TYPE, TEX_NONE, Rows, frame_table
+from mjxnav.renderer.shade import lerp_packed
 
 __all__ = ['COL', 'PLANE', 'ENV_BASE', 'unsupported', 'fused_inputs', 'shade', 'render']
 
@@ -75,23 +76,11 @@ def _rint(x):
   return jnp.where(tie & odd, r - 1.0, r)
 
 
-def _lerp_packed(a, b, w):
-  rb, g = jnp.uint32(0xFF00FF), jnp.uint32(0x00FF00)
-  v = jnp.uint32(256) - w
-  out_rb = (((a & rb) * v + (b & rb) * w) >> 8) & rb
-  out_g = (((a & g) * v + (b & g) * w) >> 8) & g
-  return out_rb | out_g
-
-
-def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, *, r,
-            n_planes, n_levels, channels_out):
-  """One block of rows x W pixels of one frame (see `shade` for the inputs)."""
-  f32 = jnp.float32
-  c = lambda name: col_ref[COL[name]][None, :]                # (1, W)
-  e = lambda i: env_ref[i]                                     # scalar
-  k, ik, scale, sq = pix_ref[0], pix_ref[1], pix_ref[2], pix_ref[3]   # (ROWS, W)
-
-  # The wall of each column, hit from this pixel's elevation (columns.cast_walls).
+def _wall(c, e, k, ik, scale, sq):
+  """Each pixel's wall (`columns.cast_walls`: its column's wall, hit from the pixel's
+  elevation) and the hit's surface record (`columns.wall_records`, `shade.material`
+  on box faces). Returns (depth t, the pixel's unit ray (dx, dy, dz), record), each
+  field (ROWS, W)."""
   rz1, rz2 = c('zlo') * ik, c('zhi') * ik
   rzmin, rzmax = jnp.minimum(rz1, rz2), jnp.maximum(rz1, rz2)
   ri, ro = c('ri'), c('ro')
@@ -102,8 +91,6 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
   rw = jnp.where(inside, ext, ent)
   t_wall = jnp.where(ok, rw, jnp.inf) * sq
   dx, dy, dz = c('hx') * scale, c('hy') * scale, k * scale     # the pixel's unit ray
-
-  # Its surface record (columns.wall_records, shade.material with box faces).
   xl = c('olx') + rw * c('hlx')
   yl = c('oly') + rw * c('hly')
   zl = e(2) + k * rw - c('cz')
@@ -122,100 +109,108 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
   ku = jnp.where(uni, 1.0, 1.0 / jnp.maximum(su, 1e-9)) * c('rep0') / 2
   kv = jnp.where(uni, 1.0, 1.0 / jnp.maximum(sv, 1e-9)) * c('rep1') / 2
   s_tex, t_tex = ku * (cu + su), kv * (sv - cv)
-  base_r, base_g, base_b = c('r'), c('g'), c('b')
-  emis, tex = c('emis'), c('tex')
-  t = t_wall
+  rec = dict(nx=nx, ny=ny, nz=nz, r=c('r'), g=c('g'), b=c('b'), emis=c('emis'),
+             tex=c('tex'), s=s_tex, t=t_tex, ku=ku, kv=kv)
+  return t_wall, (dx, dy, dz), rec
 
-  # Planes (cast.nearest_hit, then surface.geom_records): the nearest, if nearer than
-  # the wall.
-  ox, oy, oz = e(0), e(1), e(2)
-  tp_best = jnp.full(k.shape, jnp.inf, f32)
-  rec = None
+
+def _plane(q, o, d):
+  """One plane's hit (`cast.hit_plane`) along the pixels' rays d from o, and its
+  record from the world hit point (as `surface.geom_records`): (t, record).
+
+  q(name): the plane's scalars (PLANE); o = (ox, oy, oz), d = (dx, dy, dz).
+  """
+  (ox, oy, oz), (dx, dy, dz) = o, d
+  m = [[q(f'm{i}{j}') for j in range(3)] for i in range(3)]
+  rx, ry, rz = ox - q('px'), oy - q('py'), oz - q('pz')
+  olz = rx * m[0][2] + ry * m[1][2] + rz * m[2][2]
+  ol0 = rx * m[0][0] + ry * m[1][0] + rz * m[2][0]
+  ol1 = rx * m[0][1] + ry * m[1][1] + rz * m[2][1]
+  dl0 = dx * m[0][0] + dy * m[1][0] + dz * m[2][0]
+  dl1 = dx * m[0][1] + dy * m[1][1] + dz * m[2][1]
+  dl2 = dx * m[0][2] + dy * m[1][2] + dz * m[2][2]
+  tp = -olz / ops.safe(dl2)
+  p0, p1 = ol0 + tp * dl0, ol1 + tp * dl1
+  okp = (dl2 < -1e-15) & (tp >= 0)
+  okp &= (q('size0') <= 0) | (jnp.abs(p0) <= q('size0'))
+  okp &= (q('size1') <= 0) | (jnp.abs(p1) <= q('size1'))
+  tp = jnp.where(okp, tp, jnp.inf)
+  tt = jnp.where(jnp.isfinite(tp), tp, 0.0)
+  wx, wy, wz = ox + tt * dx - q('px'), oy + tt * dy - q('py'), oz + tt * dz - q('pz')
+  pl0 = wx * m[0][0] + wy * m[1][0] + wz * m[2][0]
+  pl1 = wx * m[0][1] + wy * m[1][1] + wz * m[2][1]
+  return tp, dict(nx=m[0][2], ny=m[1][2], nz=m[2][2], r=q('r'), g=q('g'), b=q('b'),
+                  emis=q('emis'), tex=q('tex'), s=q('a0') * pl0 + q('b0'),
+                  t=q('a1') * pl1 + q('b1'), ku=jnp.abs(q('a0')), kv=jnp.abs(q('a1')))
+
+
+def _nearer_plane(e, r, n_planes, d, t, rec):
+  """(t, rec) of the nearest plane where it is nearer than the wall (`camera.cast`'s
+  merge of the dense cast)."""
+  o = (e(0), e(1), e(2))
+  tp_best = jnp.full(t.shape, jnp.inf, jnp.float32)
+  rec_p = None
   base = ENV_BASE + 3 * len(r.lights)
   for p in range(n_planes):
-    q = lambda name: e(base + p * len(PLANE) + PLANE[name])
-    m = [[q(f'm{i}{j}') for j in range(3)] for i in range(3)]
-    rx, ry, rz = ox - q('px'), oy - q('py'), oz - q('pz')
-    olz = rx * m[0][2] + ry * m[1][2] + rz * m[2][2]
-    ol0 = rx * m[0][0] + ry * m[1][0] + rz * m[2][0]
-    ol1 = rx * m[0][1] + ry * m[1][1] + rz * m[2][1]
-    dl0 = dx * m[0][0] + dy * m[1][0] + dz * m[2][0]
-    dl1 = dx * m[0][1] + dy * m[1][1] + dz * m[2][1]
-    dl2 = dx * m[0][2] + dy * m[1][2] + dz * m[2][2]
-    tp = -olz / ops.safe(dl2)
-    p0, p1 = ol0 + tp * dl0, ol1 + tp * dl1
-    okp = (dl2 < -1e-15) & (tp >= 0)
-    okp &= (q('size0') <= 0) | (jnp.abs(p0) <= q('size0'))
-    okp &= (q('size1') <= 0) | (jnp.abs(p1) <= q('size1'))
-    tp = jnp.where(okp, tp, jnp.inf)
+    q = lambda name, p=p: e(base + p * len(PLANE) + PLANE[name])
+    tp, prec = _plane(q, o, d)
     better = tp < tp_best
     tp_best = jnp.where(better, tp, tp_best)
-    # Record from the world hit point, as surface.geom_records computes it.
-    tt = jnp.where(jnp.isfinite(tp), tp, 0.0)
-    wx, wy, wz = ox + tt * dx - q('px'), oy + tt * dy - q('py'), oz + tt * dz - q('pz')
-    pl0 = wx * m[0][0] + wy * m[1][0] + wz * m[2][0]
-    pl1 = wx * m[0][1] + wy * m[1][1] + wz * m[2][1]
-    prec = dict(nx=m[0][2], ny=m[1][2], nz=m[2][2], r=q('r'), g=q('g'), b=q('b'),
-                emis=q('emis'), tex=q('tex'), s=q('a0') * pl0 + q('b0'),
-                t=q('a1') * pl1 + q('b1'), ku=jnp.abs(q('a0')), kv=jnp.abs(q('a1')))
-    rec = prec if rec is None else {kk: jnp.where(better, prec[kk], rec[kk]) for kk in rec}
-  if rec is not None:
-    closer = tp_best < t
-    t = jnp.where(closer, tp_best, t)
-    sel = lambda kk, wall: jnp.where(closer, rec[kk], wall)
-    nx, ny, nz = sel('nx', nx), sel('ny', ny), sel('nz', nz)
-    base_r, base_g, base_b = sel('r', base_r), sel('g', base_g), sel('b', base_b)
-    emis, tex = sel('emis', emis), sel('tex', tex)
-    s_tex, t_tex, ku, kv = sel('s', s_tex), sel('t', t_tex), sel('ku', ku), sel('kv', kv)
+    rec_p = prec if rec_p is None else {kk: jnp.where(better, prec[kk], rec_p[kk])
+                                        for kk in rec_p}
+  if rec_p is None:
+    return t, rec
+  closer = tp_best < t
+  return (jnp.where(closer, tp_best, t),
+          {kk: jnp.where(closer, rec_p[kk], rec[kk]) for kk in rec})
 
-  # Shading (shade.shade).
-  hit = jnp.isfinite(t)
-  tt = jnp.where(hit, t, 0.0)
-  flip = (nx * dx + ny * dy + nz * dz) > 0
-  nx, ny, nz = jnp.where(flip, -nx, nx), jnp.where(flip, -ny, ny), jnp.where(flip, -nz, nz)
-  if r.has_textures:
-    texi = tex.astype(jnp.int32)
-    ti = jnp.maximum(texi, 0)
-    row0 = ti * (n_levels * 3)
-    w0 = info_ref[row0 + 1].astype(f32)
-    h0 = info_ref[row0 + 2].astype(f32)
-    dens = jnp.maximum(ku * w0, kv * h0)
-    cos = jnp.maximum(-(nx * dx + ny * dy + nz * dz), 0.25)
-    footprint = tt * (2 * r.tan_half_fovy / r.height) / cos
-    lod = jnp.log2(jnp.maximum(footprint * dens, 1e-6))
-    if r.texture_filter == 'mipmap':
-      top = nlev_ref[ti] - 1
-      level = jnp.clip(jnp.floor(lod + 0.5), 0, top.astype(f32)).astype(jnp.int32)
-    else:
-      level = jnp.zeros_like(ti)
-    row = row0 + level * 3
-    off, w, h = info_ref[row], info_ref[row + 1], info_ref[row + 2]
-    wf, hf = w.astype(f32), h.astype(f32)
-    s_tex = s_tex - jnp.floor(s_tex)
-    t_tex = t_tex - jnp.floor(t_tex)
-    if r.texture_filter == 'nearest':
-      cc = jnp.clip((s_tex * wf).astype(jnp.int32), 0, w - 1)
-      rr = jnp.clip((t_tex * hf).astype(jnp.int32), 0, h - 1)
-      texel = texels_ref[(off + rr * w + cc) * 4]
-    else:
-      x = s_tex * wf - 0.5
-      y = t_tex * hf - 0.5
-      x0, y0 = jnp.floor(x), jnp.floor(y)
-      c0, r0 = x0.astype(jnp.int32), y0.astype(jnp.int32)
-      c0 = jnp.where(c0 < 0, c0 + w, c0)
-      r0 = jnp.where(r0 < 0, r0 + h, r0)
-      wx = _rint((x - x0) * 256).astype(jnp.int32).astype(jnp.uint32)
-      wy = _rint((y - y0) * 256).astype(jnp.int32).astype(jnp.uint32)
-      i4 = (off + r0 * w + c0) * 4
-      topv = _lerp_packed(texels_ref[i4], texels_ref[i4 + 1], wx)
-      botv = _lerp_packed(texels_ref[i4 + 2], texels_ref[i4 + 3], wx)
-      texel = _lerp_packed(topv, botv, wy)
-    ch = lambda sh: ((texel >> sh) & jnp.uint32(255)).astype(jnp.int32).astype(f32) * (1.0 / 255.0)
-    has = texi >= 0
-    base_r = jnp.where(has, base_r * ch(16), base_r)
-    base_g = jnp.where(has, base_g * ch(8), base_g)
-    base_b = jnp.where(has, base_b * ch(0), base_b)
 
+def _texel(r, texels_ref, info_ref, nlev_ref, n_levels, rec, n, d, tt):
+  """The packed texel (uint32) of each pixel's texture at its mip level
+  (`shade.sample_texture`, the level as `shade.shade` picks it)."""
+  f32 = jnp.float32
+  (nx, ny, nz), (dx, dy, dz) = n, d
+  texi = rec['tex'].astype(jnp.int32)
+  ti = jnp.maximum(texi, 0)
+  row0 = ti * (n_levels * 3)
+  w0 = info_ref[row0 + 1].astype(f32)
+  h0 = info_ref[row0 + 2].astype(f32)
+  dens = jnp.maximum(rec['ku'] * w0, rec['kv'] * h0)
+  cos = jnp.maximum(-(nx * dx + ny * dy + nz * dz), 0.25)
+  footprint = tt * (2 * r.tan_half_fovy / r.height) / cos
+  lod = jnp.log2(jnp.maximum(footprint * dens, 1e-6))
+  if r.texture_filter == 'mipmap':
+    top = nlev_ref[ti] - 1
+    level = jnp.clip(jnp.floor(lod + 0.5), 0, top.astype(f32)).astype(jnp.int32)
+  else:
+    level = jnp.zeros_like(ti)
+  row = row0 + level * 3
+  off, w, h = info_ref[row], info_ref[row + 1], info_ref[row + 2]
+  wf, hf = w.astype(f32), h.astype(f32)
+  s_tex = rec['s'] - jnp.floor(rec['s'])
+  t_tex = rec['t'] - jnp.floor(rec['t'])
+  if r.texture_filter == 'nearest':
+    cc = jnp.clip((s_tex * wf).astype(jnp.int32), 0, w - 1)
+    rr = jnp.clip((t_tex * hf).astype(jnp.int32), 0, h - 1)
+    return texi, texels_ref[(off + rr * w + cc) * 4]
+  x = s_tex * wf - 0.5
+  y = t_tex * hf - 0.5
+  x0, y0 = jnp.floor(x), jnp.floor(y)
+  c0, r0 = x0.astype(jnp.int32), y0.astype(jnp.int32)
+  c0 = jnp.where(c0 < 0, c0 + w, c0)
+  r0 = jnp.where(r0 < 0, r0 + h, r0)
+  wx = _rint((x - x0) * 256).astype(jnp.int32).astype(jnp.uint32)
+  wy = _rint((y - y0) * 256).astype(jnp.int32).astype(jnp.uint32)
+  i4 = (off + r0 * w + c0) * 4
+  topv = lerp_packed(texels_ref[i4], texels_ref[i4 + 1], wx)
+  botv = lerp_packed(texels_ref[i4 + 2], texels_ref[i4 + 3], wx)
+  return texi, lerp_packed(topv, botv, wy)
+
+
+def _lit(r, e, n, emis):
+  """Per channel, the light of each pixel (`shade.shade`'s Lambert sum, directional
+  lights and the headlight)."""
+  nx, ny, nz = n
   light = [emis + r.global_ambient] * 3
   if r.headlight is not None:
     amb, dif = r.headlight
@@ -226,8 +221,34 @@ def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, 
     lx, ly, lz = (e(ENV_BASE + 3 * li + i) for i in range(3))
     ndl = jnp.maximum(-(nx * lx + ny * ly + nz * lz), 0.0)
     light = [light[i] + amb[i] + dif[i] * ndl for i in range(3)]
+  return light
+
+
+def _kernel(col_ref, env_ref, pix_ref, texels_ref, info_ref, nlev_ref, out_ref, *, r,
+            n_planes, n_levels, channels_out):
+  """One block of rows x W pixels of one frame (see `shade` for the inputs)."""
+  c = lambda name: col_ref[COL[name]][None, :]                # (1, W)
+  e = lambda i: env_ref[i]                                     # scalar
+  k, ik, scale, sq = pix_ref[0], pix_ref[1], pix_ref[2], pix_ref[3]   # (ROWS, W)
+  t, d, rec = _wall(c, e, k, ik, scale, sq)
+  t, rec = _nearer_plane(e, r, n_planes, d, t, rec)
+
+  # Shading (shade.shade).
+  (dx, dy, dz), (nx, ny, nz) = d, (rec['nx'], rec['ny'], rec['nz'])
+  hit = jnp.isfinite(t)
+  tt = jnp.where(hit, t, 0.0)
+  flip = (nx * dx + ny * dy + nz * dz) > 0
+  n = (jnp.where(flip, -nx, nx), jnp.where(flip, -ny, ny), jnp.where(flip, -nz, nz))
+  base = [rec['r'], rec['g'], rec['b']]
+  if r.has_textures:
+    texi, texel = _texel(r, texels_ref, info_ref, nlev_ref, n_levels, rec, n, d, tt)
+    ch = lambda sh: (((texel >> sh) & jnp.uint32(255)).astype(jnp.int32).astype(jnp.float32) *
+                     (1.0 / 255.0))
+    has = texi >= 0
+    base = [jnp.where(has, b_i * ch(sh), b_i) for b_i, sh in zip(base, (16, 8, 0))]
+  light = _lit(r, e, n, rec['emis'])
   out = jnp.zeros(k.shape, jnp.uint32)
-  for i, (b_i, sh) in enumerate(((base_r, 0), (base_g, 8), (base_b, 16))):
+  for i, (b_i, sh) in enumerate(zip(base, (0, 8, 16))):
     colour = jnp.clip(b_i * light[i], 0.0, 1.0)
     bg = r.background[i]
     if r.fog is not None:
