@@ -44,7 +44,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import bench_render  # noqa: E402
-from mjxnav import renderer_pallas  # noqa: E402
+from mjxnav.renderer import pallas as renderer_pallas  # noqa: E402
 from mjxnav.renderer import Renderer  # noqa: E402
 
 _BYTES = {'pred': 1, 's8': 1, 'u8': 1, 's16': 2, 'u16': 2, 'f16': 2, 'bf16': 2,
@@ -110,7 +110,7 @@ def main(argv=None):
                  help='time only these variants (e.g. full fused: a short device call)')
   p.add_argument('--baseline', default=None, metavar='MODULE',
                  help='also time the variants of the Renderer in MODULE (e.g. an earlier '
-                      'version of mjxnav/renderer.py), prefixed base_, in the same run')
+                      'version of mjxnav/renderer), prefixed base_, in the same run')
   args = p.parse_args(argv)
 
   m, camera, segs = bench_render.make_scene(f'course:{args.course}', 60)

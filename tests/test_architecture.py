@@ -11,7 +11,7 @@ PKG = Path(__file__).resolve().parent.parent / 'mjxnav'
 # first; the utilities beside the layers are layer 0, usable by all.
 LAYERS = {
     'errors': 0, 'config': 0, 'distributed': 0, '_mjx': 0,
-    'arena': 1, 'renderer': 1, 'renderer_pallas': 1, 'envs': 1, 'cpg': 1, 'viz': 1,
+    'arena': 1, 'renderer': 1, 'envs': 1, 'cpg': 1, 'viz': 1,
     'dqn': 2,
     'hier': 3,
     'baselines': 4,

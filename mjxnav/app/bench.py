@@ -38,7 +38,7 @@ from mjxnav._mjx import mjx
 from mjxnav.app import presets
 from mjxnav.app.tools import check_env as _check_env
 from mjxnav.baselines import named_policies
-from mjxnav import renderer_pallas
+from mjxnav.renderer import pallas as renderer_pallas
 
 SECTIONS = ('physics', 'env', 'render', 'meta', 'train', 'profile')
 # What each section needs of the env (`app.tools.NEEDS`).
