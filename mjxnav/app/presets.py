@@ -17,7 +17,7 @@ from mjxnav.config import Validated, field
 from mjxnav.dqn import DQNConfig
 from mjxnav.errors import ConfigError
 
-TRAIN_SEEDS = tuple(range(1000, 1256))
+TRAIN_SEEDS = tuple(range(1000, 1128))
 VAL_SEEDS = tuple(range(900, 908))
 HELDOUT_SEEDS = tuple(range(0, 24))
 

@@ -1,0 +1,86 @@
+"""`mjxnav reproduce --preset tiny` end to end on the CPU, killed once mid-stage and
+resumed: finished stages are skipped, the stage in progress continues from its last
+checkpoint, the held-out layouts never reach a training run, and every table is written."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import reliability_common as rc
+from mjxnav.app import presets
+from mjxnav.app.reproduce import STAGES
+
+
+def _reproduce(out, log):
+  return subprocess.Popen([sys.executable, '-m', 'mjxnav.cli', 'reproduce', '--preset', 'tiny',
+                           '--out', str(out), '--no-progress'], env=rc.cli_env(),
+                          stdout=open(log, 'w'), stderr=subprocess.STDOUT, cwd=rc.ROOT)
+
+
+def _layout_pools(meta_path: Path):
+  meta = json.loads(meta_path.read_text())
+  return [set(kw.get('layout_pool') or ()) for kw in
+          (meta.get('env_kwargs') or {}, meta.get('eval_env_kwargs') or {})]
+
+
+@pytest.mark.slow
+def test_reproduce_tiny_killed_mid_stage_resumes_and_writes_the_tables(tmp_path):
+  out = tmp_path / 'repro'
+  proc = _reproduce(out, tmp_path / 'first.log')
+  deadline = time.monotonic() + 1500
+  last = out / 'pi2' / 'checkpoints' / 'last'
+  while time.monotonic() < deadline and proc.poll() is None:
+    if last.is_dir() and rc.finished_steps(last):  # pi1 done, pi2 under way
+      break
+    time.sleep(0.5)
+  assert proc.poll() is None, (tmp_path / 'first.log').read_text()[-3000:]
+  proc.send_signal(signal.SIGKILL)
+  proc.wait()
+  done = json.loads((out / 'stages.json').read_text())
+  assert list(done) == ['pi1']
+  pi1_files = {p: p.stat().st_mtime_ns for p in (out / 'pi1').rglob('*') if p.is_file()}
+
+  second = _reproduce(out, tmp_path / 'second.log')
+  assert second.wait(timeout=2400) == 0, (tmp_path / 'second.log').read_text()[-3000:]
+  log = (tmp_path / 'second.log').read_text()
+  assert 'pi1: done before' in log
+  assert f'resuming from {last}/' in log
+  done = json.loads((out / 'stages.json').read_text())
+  assert list(done) == list(STAGES)
+  assert {p: p.stat().st_mtime_ns for p in (out / 'pi1').rglob('*') if p.is_file()} == pi1_files
+  # The protocol: three disjoint sets of layouts, the held-out ones in no training run.
+  protocol = json.loads((out / 'protocol.json').read_text())
+  tiny = presets.PRESETS['tiny']
+  assert protocol['heldout_seeds'] == list(tiny.heldout_seeds)
+  heldout = set(protocol['heldout_seeds'])
+  for stage in ('pi1', 'pi2', 'single', 'meta'):
+    # A low-level run records its env options in its checkpoints; the meta-run, whose
+    # env is a meta-env, in its meta_env.json.
+    metas = ([out / 'meta' / 'meta_env.json'] if stage == 'meta' else
+             list((out / stage / 'checkpoints').glob('*/*/meta/metadata')))
+    assert metas, stage
+    for path in metas:
+      train, val = _layout_pools(path)
+      assert train == set(tiny.train_seeds) and val == set(tiny.val_seeds), (stage, path)
+      assert not (train | val) & heldout
+  # Every table: the compound rows on each held-out layout, the N sweep, and each
+  # elementary policy alone on held-out layouts of its own courses.
+  rows = json.loads((out / 'table' / 'sweep_layouts.json').read_text())
+  assert {r['course_seed'] for r in rows} == heldout
+  assert {'meta-policy (learned)', 'hand-crafted, by sight', 'low-level policy (compound env.)',
+          'pi1 alone', 'pi2 alone'} <= {r['policy'] for r in rows}
+  paired = json.loads((out / 'table' / 'sweep_layouts_paired.json').read_text())
+  assert 'across_layouts' in paired  # the layouts as the samples
+  sweep = json.loads((out / 'table' / 'sweep_n.json').read_text())
+  assert {r['n_steps'] for r in sweep} == set(tiny.sweep_n)
+  for name in ('pi1', 'pi2'):
+    tables = list((out / 'elementary').glob(f'{name}-*/sweep_layouts.json'))
+    assert len(tables) == 2, tables
+    for t in tables:
+      assert {r['policy'] for r in json.loads(t.read_text())} == {f'{name} alone'}
+  assert 'stage times:' in log
