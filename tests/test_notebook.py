@@ -59,11 +59,14 @@ def _check_outputs(nb):
   hexa = _text(_cell(nb, 'gait_rollout'))
   assert re.search(r'fast only .* goal not reached', hexa), hexa
   assert re.search(r'switcher.* goal at \d', hexa), hexa
-  m = re.search(r'greedy, 256 episodes: success \d+% -> (\d+)%', _text(_cell(nb, 'make_train')))
-  assert m and int(m.group(1)) >= 90, 'the tiny DQN should learn the pixel probe'
+  for learner, needle in (('dqn', 'train_low'), ('pqn', "algorithm='pqn'")):
+    text = _text(_cell(nb, needle))
+    m = re.search(rf'{learner} \(.*\), greedy, 256 episodes: success \d+% -> (\d+)%', text)
+    assert m and int(m.group(1)) >= 90, f'the tiny {learner} should learn the pixel probe'
   meta = _text(_cell(nb, 'hier.MetaEnv'))
   assert 'duration 10' in meta and 'xy' in meta
-  assert '| hand-crafted' in _text(_cell(nb, 'make_evaluator'))
+  table = _text(_cell(nb, 'make_evaluator'))
+  assert '| hand-crafted (region' in table and '| hand-crafted (by sight)' in table
 
 
 def test_saved_notebook_is_valid_and_has_its_outputs():
