@@ -13,6 +13,7 @@ import pytest
 
 import reliability_common as rc
 from mjxnav.app import presets
+from mjxnav.app import reproduce
 from mjxnav.app.reproduce import STAGES
 
 
@@ -80,7 +81,7 @@ def test_reproduce_tiny_killed_mid_stage_resumes_and_writes_the_tables(tmp_path)
   assert {r['n_steps'] for r in sweep} == set(tiny.sweep_n)
   for name in ('pi1', 'pi2'):
     tables = list((out / 'elementary').glob(f'{name}-*/sweep_layouts.json'))
-    assert len(tables) == 2, tables
+    assert len(tables) == len(reproduce.elementary_envs(tiny, name)), tables
     for t in tables:
       assert {r['policy'] for r in json.loads(t.read_text())} == {f'{name} alone'}
   assert 'stage times:' in log

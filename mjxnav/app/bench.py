@@ -284,6 +284,7 @@ def bench_profile(env, env_name: str, num_envs: int, configs: dict[str, dqn.DQNC
     c_l, t_learn, _ = time_fn(learn, (ts2, data), repeats)
     _, _, _, times = time_training_chunks(trainer, ts, 2)
     t_iter = statistics.median(times) / cfg.iterations_per_chunk
+    t_act, t_learn = t_act / cfg.iterations_per_chunk, t_learn / cfg.iterations_per_chunk
     per = 1e6 / cfg.steps_per_iteration  # microseconds per env step
     for part, t, c, what in (
         ('act', t_act, c_a, 'Q-net on every env + env step + ' +

@@ -28,6 +28,7 @@ from typing import Callable
 
 import jax
 
+from mjxnav import evaluation
 from mjxnav.app import presets
 from mjxnav.app.runs import LowRun, MetaRun, TableRun, eval_table, train_low, train_meta
 from mjxnav.errors import ConfigError
@@ -77,22 +78,21 @@ def meta_run(preset: presets.Preset, out: Path, time_limit_min=None) -> MetaRun:
   return MetaRun(spec, str(out / 'meta'), cfg, resume=True, time_limit_min=time_limit_min)
 
 
-def table_runs(preset: presets.Preset, out: Path) -> list[tuple[str, TableRun]]:
-  """The evaluations of stage 'table': the compound table on HELDOUT layouts with the
-  N sweep, then each elementary policy on HELDOUT layouts of its own courses."""
-  image = dict(preset.env_kwargs)
-  runs = [('compound', TableRun(
+def compound_table(preset: presets.Preset, out: Path) -> TableRun:
+  """Stage 'table' on the compound course: every row on HELDOUT layouts, the N sweep."""
+  return TableRun(
       preset.compound_env, str(out / 'table'), meta=str(out / 'meta'), single=str(out / 'single'),
-      n_steps=preset.n_steps, episodes=preset.episodes, env_kwargs=image,
+      n_steps=preset.n_steps, episodes=preset.episodes, env_kwargs=dict(preset.env_kwargs),
       course_seeds=preset.heldout_seeds, sweep_n=preset.sweep_n,
-      sweep_episodes=preset.episodes, layout_batch=preset.layout_batch, video=False))]
-  for i, name in enumerate(('pi1', 'pi2')):
-    for env in (preset.elementary_envs[i], (preset.pi1_env, preset.pi2_env)[i]):
-      runs.append((f'{name} on {env}', TableRun(
-          env, str(out / 'elementary' / f'{name}-{env}'), low=(str(out / name),),
-          episodes=preset.episodes, env_kwargs=image, course_seeds=preset.heldout_seeds,
-          sweep_episodes=preset.episodes, layout_batch=preset.layout_batch, video=False)))
-  return runs
+      sweep_episodes=preset.episodes, n_sweep_episodes=preset.n_sweep_episodes,
+      layout_batch=preset.layout_batch, video=False)
+
+
+def elementary_envs(preset: presets.Preset, policy: str) -> list[str]:
+  """Where stage 'table' plays pi1 / pi2 alone on HELDOUT layouts: its elementary
+  course and the compound course in its own theme (the one it trained on)."""
+  i = ('pi1', 'pi2').index(policy)
+  return list(dict.fromkeys((preset.elementary_envs[i], (preset.pi1_env, preset.pi2_env)[i])))
 
 
 def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
@@ -139,10 +139,17 @@ def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
 
 
 def _table(preset: presets.Preset, out: Path, log) -> dict:
-  files = []
-  for what, table in table_runs(preset, out):
-    log(f'  table: {what}')
-    files += eval_table(table)['files']
+  log('  table: compound course, held-out layouts')
+  files = eval_table(compound_table(preset, out))['files']
+  image = dict(preset.env_kwargs)
+  for name in ('pi1', 'pi2'):
+    for env in elementary_envs(preset, name):
+      log(f'  table: {name} alone on {env}, held-out layouts')
+      where = out / 'elementary' / f'{name}-{env}'
+      evaluation.sweep_layouts(env, [str(out / name)], None, str(where), preset.heldout_seeds,
+                               episodes=preset.episodes, env_kwargs=image,
+                               layout_batch=preset.layout_batch)
+      files.append(str(where / 'sweep_layouts.md'))
   return {'files': files, 'heldout_seeds': list(preset.heldout_seeds)}
 
 

@@ -69,7 +69,7 @@ class TableRun(Validated):
     policies: only these rows (short names: learned, region, ahead, sight, single, pi1...).
     sweep_n: also these N (`sweep_n.md`); course_seeds: also these layouts
       (`sweep_layouts.md`); sweep_episodes: episodes per row in each (default
-      min(episodes, 512)); layout_batch: layouts played at once in the layout sweep
+      min(episodes, 512)); n_sweep_episodes: in the N sweep, if not those; layout_batch: layouts played at once in the layout sweep
       (`evaluation.sweep_layouts`; a GPU wants thousands of episodes a batch).
     video: write the learned meta-policy's episode video.
   """
@@ -87,6 +87,7 @@ class TableRun(Validated):
   sweep_n: tuple[int, ...] = field((), ge=1)
   course_seeds: tuple[int, ...] = field((), ge=0)
   sweep_episodes: int | None = field(None, ge=1)
+  n_sweep_episodes: int | None = field(None, ge=1)
   layout_batch: int = field(1, ge=1)
   video: bool = True
 
@@ -175,7 +176,8 @@ def eval_table(run: TableRun) -> dict:
   sweep_episodes = run.sweep_episodes or min(run.episodes, 512)
   out = Path(run.out)
   if run.sweep_n:
-    evaluation.sweep_n(run.env, low, run.meta, run.out, run.sweep_n, episodes=sweep_episodes,
+    evaluation.sweep_n(run.env, low, run.meta, run.out, run.sweep_n,
+                       episodes=run.n_sweep_episodes or sweep_episodes,
                        seed=run.seed, env_kwargs=kwargs, policies=policies)
     rec['files'] += [str(out / 'sweep_n.md'), str(out / 'sweep_n.png')]
   if run.course_seeds:

@@ -48,7 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from tensorboardX import SummaryWriter
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from mjxnav import config as config_lib
 from mjxnav import distributed

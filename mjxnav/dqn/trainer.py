@@ -86,8 +86,8 @@ class Trainer:
       success_rate, length_mean, collision_rate, fault_rate (per seed).
     policy_q: jitted `(params, obs) -> q` (batched obs).
     parts: for profiles (one seed): jitted 'act' `(ts) -> (ts, data)` (the acting half
-      of an iteration: DQN a step and a replay add, PQN a rollout and its targets) and
-      'learn' `(ts, data) -> ts` (its gradient steps).
+      of `iterations_per_chunk` iterations: DQN a step and a replay add, PQN a rollout
+      and its targets) and 'learn' `(ts, data) -> ts` (their gradient steps, on `data`).
   """
   config: DQNConfig
   env: Any
@@ -308,9 +308,20 @@ def build(s: Setup, init_one: Callable, iteration: Callable, *, buffer=None,
                                         out_specs=(specs, P()))
   profile = {}
   if parts and S == 1:
-    profile['act'] = jax.jit(distributed.shard_map(parts['act'], s.mesh, in_specs=(specs,),
+    # Each part runs `iterations_per_chunk` times in one call, as the iterations of a
+    # chunk do: its time per call compares with a chunk's, free of dispatch overheads.
+    R = cfg.iterations_per_chunk
+
+    def acts(ts):
+      ts, data = parts['act'](ts)
+      return jax.lax.fori_loop(1, R, lambda _, c: parts['act'](c[0]), (ts, data))
+
+    def learns(ts, data):
+      return jax.lax.fori_loop(0, R, lambda _, t: parts['learn'](t, data), ts)
+
+    profile['act'] = jax.jit(distributed.shard_map(acts, s.mesh, in_specs=(specs,),
                                                    out_specs=(specs, data_spec)))
-    profile['learn'] = jax.jit(distributed.shard_map(parts['learn'], s.mesh,
+    profile['learn'] = jax.jit(distributed.shard_map(learns, s.mesh,
                                                      in_specs=(specs, data_spec), out_specs=specs))
   return Trainer(
       config=cfg, env=s.env, train_env=s.train_env, eval_env=s.eval_env, network=s.network,
