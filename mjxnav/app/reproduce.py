@@ -148,7 +148,7 @@ def _table(preset: presets.Preset, out: Path, log) -> dict:
       where = out / 'elementary' / f'{name}-{env}'
       evaluation.sweep_layouts(env, [str(out / name)], None, str(where), preset.heldout_seeds,
                                episodes=preset.episodes, env_kwargs=image,
-                               layout_batch=preset.layout_batch)
+                               layout_batch=preset.layout_batch, names=[name])
       files.append(str(where / 'sweep_layouts.md'))
   return {'files': files, 'heldout_seeds': list(preset.heldout_seeds)}
 

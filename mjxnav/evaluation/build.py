@@ -110,13 +110,14 @@ def eval_env_kwargs(spec: MetaSpec | None, env_kwargs: Mapping | None) -> dict:
   return {**trained, **dict(env_kwargs or {})}
 
 
-def policy_names(env, low: Sequence[str], single: str | None = None) -> list[str]:
-  """The names `build` gives the low-level policies (for maps and legends): the
-  robot's named policies keep theirs, the others are pi1, pi2..., and the single
-  compound policy is 'compound'."""
+def policy_names(env, low: Sequence[str], single: str | None = None,
+                 names: Sequence[str] | None = None) -> list[str]:
+  """The names `build` gives the low-level policies (for maps, legends and the rows
+  'NAME alone'): `names` where given; else the robot's named policies keep theirs and
+  the others are pi1, pi2...; the single compound policy is 'compound'."""
   named = baselines.named_policies(env)
-  return ([s if s in named else f'pi{i + 1}' for i, s in enumerate(low)] +
-          (['compound'] if single else []))
+  own = list(names) if names else [s if s in named else f'pi{i + 1}' for i, s in enumerate(low)]
+  return own + (['compound'] if single else [])
 
 
 def learned_selector(meta_dir: str, meta: MetaEnv, num_low: int):
@@ -133,7 +134,8 @@ def learned_selector(meta_dir: str, meta: MetaEnv, num_low: int):
 def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
           single: str | None = None, env_kwargs: Mapping | None = None,
           table: Sequence[int] | None = None, trace_obs: bool = False,
-          trace_info: Sequence[str] = (), policies: Sequence[str] | None = None):
+          trace_info: Sequence[str] = (), policies: Sequence[str] | None = None,
+          names: Sequence[str] | None = None):
   """The combined meta-env and the selectors of the table, in its order: the learned
   meta-policy (`meta_dir`), the env's hand-crafted switchers
   (`baselines.handcrafted_selectors`), the single compound policy (`single`) and each
@@ -143,11 +145,11 @@ def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
   Returns (meta_env, selectors dict, policy_names).
   """
   low = list(low)
+  own = tuple(names) if names else tuple(f'pi{i + 1}' for i in range(len(low)))
   spec = MetaSpec(env=env_name, low=tuple(low + ([single] if single else [])), n_steps=n_steps,
-                  names=tuple(f'pi{i + 1}' for i in range(len(low))) + (('compound',) if single else ()),
-                  env_kwargs=dict(env_kwargs or {}))
+                  names=own + (('compound',) if single else ()), env_kwargs=dict(env_kwargs or {}))
   meta = build_meta_env(spec, trace_obs=trace_obs, trace_info=trace_info)
-  names = policy_names(meta.env, low, single)
+  names = policy_names(meta.env, low, single, names)
   selectors = {}
   if meta_dir:
     selectors[LEARNED] = learned_selector(meta_dir, meta, len(low))

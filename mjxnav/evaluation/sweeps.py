@@ -106,7 +106,7 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
                   course_seeds: Sequence[int], single: str | None = None,
                   episodes: int = 256, seed: int = 0, env_kwargs: dict | None = None,
                   n_steps: int | None = None, policies: Sequence[str] | None = None,
-                  layout_batch: int = 1) -> dict[str, Any]:
+                  layout_batch: int = 1, names: Sequence[str] | None = None) -> dict[str, Any]:
   """The table's selectors on other layouts of the course (`course_seed`s), e.g.
   layouts no policy trained on: does sequencing generalise where a single policy
   trained on one layout may have learned that layout by heart?
@@ -130,7 +130,8 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
   policies (checkpoints unchanged) and settings is read back, not evaluated again
   (and loads no policy). `layout_batch` G > 1: layouts of one pad play G at a time
   (`make_evaluator`'s; a batch of G x `episodes` fills a GPU), each layout's episodes
-  still saved on their own. Returns {'rows': [...], 'paired_pooled': {name: ...}}.
+  still saved on their own. `names`: the low-level policies' names (rows 'NAME alone';
+  default pi1, pi2, ...). Returns {'rows': [...], 'paired_pooled': {name: ...}}.
   """
   course_seeds = check_course_seeds(course_seeds)
   spec = read_meta_spec(meta_dir) if meta_dir else None
@@ -156,8 +157,11 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
       kwargs['layout_pad'] = arena.padding_for(data_course, cs).as_tuple()
     return kwargs
 
+  named = {'names': list(names)} if names else {}  # (only then: tests stand in for `build`)
+
   def layout_key(cs):
     extra = {'layout_batch': batch} if batch > 1 else {}
+    extra.update(named)
     return results_key(env_name, prints, layout_kwargs(cs), n_steps, episodes, seed, policies,
                        **extra)
 
@@ -174,7 +178,7 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
         return ahead.pop(cs)
       if not data_course:
         meta, selectors, _ = build(env_name, low, n_steps, meta_dir, single, kwargs,
-                                   policies=policies)
+                                   policies=policies, **named)
         built['env'] = meta.env
         return make_evaluator(meta, selectors, episodes, keep_traces=0)(jax.random.PRNGKey(seed))
       pad = tuple(kwargs['layout_pad'])
@@ -182,7 +186,7 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
         built['env'] = _course_env(env_name, kwargs)
       else:
         meta, selectors, _ = build(env_name, low, n_steps, meta_dir, single, kwargs,
-                                   policies=policies)
+                                   policies=policies, **named)
         built['env'] = meta.env
         evaluators[pad] = make_evaluator(meta, selectors, episodes, keep_traces=0,
                                          layouts=True, layout_batch=batch)
@@ -199,7 +203,7 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
     by_layout.append(res)
     # Read back, the layout's maps need its course but no policy (seconds each to load).
     env = built['env'] if built else _course_env(env_name, kwargs)
-    names = policy_names(env, low, single)
+    row_names = policy_names(env, low, single, names)
     course = env.course
     reached = reached_blocks(res, course) if hasattr(course, 'region_spans') else {}
     paired = paired_against(res, LEARNED)
@@ -208,7 +212,7 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
                    **({'reached': reached[name]} if reached else {}),
                    **({'paired_learned_minus': paired[name]} if name in paired else {})})
     if reached:
-      write_episode_ends(course, res, names, out / f'episode_ends_layout{cs}.png')
+      write_episode_ends(course, res, row_names, out / f'episode_ends_layout{cs}.png')
     print(f'layout {cs}: ' + ', '.join(
         f'{name} {100 * r.success.mean():.1f}% / {r.returns.mean():.1f}' for name, r in res.items()))
     # A layout takes minutes on a CPU: what is done is on disk before the next starts.
