@@ -6,7 +6,7 @@ VENV ?= .venv
 TEST_WORKERS ?= 2
 PY := $(VENV)/bin/python
 
-.PHONY: demo test setup clean
+.PHONY: demo demo-check test setup clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +18,10 @@ setup: $(VENV)/.installed
 
 demo: $(VENV)/.installed
 	$(VENV)/bin/mjxnav demo --out runs/demo
+
+# CI: the demo, and its table against the README's (docs/DEVELOPING.md).
+demo-check: $(VENV)/.installed
+	$(VENV)/bin/mjxnav demo --out runs/demo --check README.md
 
 test: $(VENV)/.installed
 	MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile

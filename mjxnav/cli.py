@@ -19,6 +19,7 @@ import json
 import math
 import os
 import sys
+from pathlib import Path
 
 from mjxnav import config as config_lib
 from mjxnav.errors import ConfigError, MjxnavError
@@ -290,7 +291,12 @@ def cmd_check_model(args):
 
 def cmd_demo(args):
   from mjxnav.app import demo
-  demo.run(out_dir=args.out, quick=args.quick)
+  rec = demo.run(out_dir=args.out, quick=args.quick)
+  if args.check:
+    problems = demo.check_readme(args.check, Path(args.out) / 'table' / 'results.json')
+    if problems:
+      raise ConfigError(f'the demo table differs from {args.check}\'s: ' + '; '.join(problems))
+    print(f'the table agrees with {args.check} ({len(rec["results"])} rows)')
 
 
 def cmd_reproduce(args):
@@ -474,6 +480,8 @@ def build_parser() -> argparse.ArgumentParser:
   s = sub.add_parser('demo', help='the main job on a small built-in default (CPU is fine)')
   s.add_argument('--out', default='runs/demo', help='output directory')
   s.add_argument('--quick', action='store_true', help='an even smaller run (smoke test)')
+  s.add_argument('--check', metavar='README', help="then compare the table with README's "
+                 'demo table: every row it lists inside its 95 percent interval (exit 2 if not)')
   s.set_defaults(fn=cmd_demo)
 
   s = sub.add_parser('reproduce', help="the whole Turtlebot table: train pi1, pi2, the single "

@@ -1,28 +1,49 @@
-"""`mjxnav demo` / `make demo`: the hierarchy end to end on a small CPU-sized default.
+"""`mjxnav demo` / `make demo`: the paper's finding on a small course, on a CPU.
 
-1. Draws the small compound course with camera views (`course.png`).
-2. Loads the shipped low-level Turtlebot policies pi1 (brick) and pi2 (dark), trained
-   on a GPU (docs/RESULTS.md); without them it trains tiny ones.
-3. Trains a meta-policy that sequences pi1 and pi2 on `turtlebot-tiny-compound`.
-4. Evaluates the learned meta-policy, the hand-crafted switchers and each policy alone
-   in one jitted sweep, and writes the table and an activation map.
+1. Draws the short compound course with two camera views (`course.png`).
+2. Loads the shipped policies, trained on a GPU by `mjxnav reproduce --preset gpu`
+   (docs/RESULTS.md): pi1 (brick), pi2 (dark) and the meta-policy that sequences them,
+   none of them trained on this course.
+3. Trains a meta-policy over the same pi1 and pi2 here, for a fixed budget of
+   meta-steps (the same policy on a slow machine as on a fast one, only later), and
+   draws its learning curve (`learning_curve.png`).
+4. Evaluates, in one jitted sweep, the shipped meta-policy, the one trained here, the
+   hand-crafted switchers and each policy alone (`table/table.md`, with the shipped
+   meta-policy minus every other row, episode by episode), and writes an episode of
+   the shipped meta-policy with its camera and the policy it runs (`table/episode.gif`).
+Prints each stage's wall time. `check_readme` compares the table with the README's.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import re
 import time
 from pathlib import Path
 
 import jax
 
-from mjxnav import dqn
-from mjxnav.app.runs import LowRun, MetaRun, TableRun, eval_table, train_low, train_meta
+from mjxnav import dqn, viz
+from mjxnav.app.runs import MetaRun, TableRun, eval_table, train_meta
 from mjxnav.app.tools import render_course
+from mjxnav.errors import ConfigError
+from mjxnav.evaluation import read_meta_spec
 from mjxnav.hier import MetaSpec
 
 ASSETS = Path(__file__).resolve().parent.parent / 'assets' / 'turtlebot'
 ENV = 'turtlebot-tiny-compound'
+SHIPPED_META = ASSETS / 'meta'
+TRAINED_HERE = 'meta-policy (trained here)'
+EPISODES = 40
+# A step budget, not a time limit: the outcome is then the same on a slow machine as on
+# a fast one. Parallel Q-learning with a smaller network than the GPU's (the same
+# layout: 3 conv + 2 dense), from random starts on the demo course.
+META_CONFIG = dqn.DQNConfig(
+    algorithm='pqn', discount_mode='smdp', total_steps=4096, num_envs=32, rollout_steps=4,
+    epochs=2, minibatches=4, iterations_per_chunk=8, learning_rate=5e-4, max_grad_norm=10.0,
+    reward_scale=0.01, epsilon_decay_steps=2048, epsilon_end=0.05, eval_every=1024,
+    eval_episodes=16, conv_features=(16, 32, 32), hidden=128, keep_checkpoints=1)
 
 
 def shipped_policies() -> list[str] | None:
@@ -31,31 +52,20 @@ def shipped_policies() -> list[str] | None:
   return [str(d) for d in dirs] if all((d / 'checkpoints').is_dir() for d in dirs) else None
 
 
-N_STEPS = 5
-# A step budget, not a time limit: the outcome is then the same on a slow machine as on a
-# fast one.
-META_STEPS = 3_072
-# A smaller network than the paper's (same layout: 3 conv + 2 dense, dueling) keeps
-# the CPU demo within minutes; the GPU runs use the paper-sized one.
-META_CONFIG = dqn.DQNConfig(
-    total_steps=META_STEPS, num_envs=32, burn_in=512, replay_size=8192, batch_size=32,
-    updates_per_iteration=1, iterations_per_chunk=32, epsilon_decay_steps=4096,
-    target_update_period=100, learning_rate=0.0005, eval_every=100_000, eval_episodes=16,
-    discount_mode='smdp', conv_features=(16, 32, 32), hidden=128, fresh_starts=False)
-TINY_LOW = dqn.DQNConfig(
-    total_steps=20_480, num_envs=64, burn_in=2048, replay_size=20_480, batch_size=64,
-    iterations_per_chunk=80, epsilon_decay_steps=10_000, target_update_period=100,
-    eval_episodes=32)
+def _shipped() -> tuple[list[str], int]:
+  """The shipped low-level policies and the meta-policy's N."""
+  low = shipped_policies()
+  if low is None or not (SHIPPED_META / 'meta_env.json').exists():
+    raise ConfigError(f'the shipped policies are missing from {ASSETS} (pi1, pi2, meta): '
+                      'reinstall mjxnav, or run `mjxnav reproduce --preset gpu`')
+  return low, read_meta_spec(SHIPPED_META).n_steps
 
 
-def train_demo_meta(low: list[str], out_dir: Path, steps: int = META_STEPS, seed: int = 0,
-                    progress: bool = True):
-  """The demo's meta-policy over `low` on `ENV`, written to `out_dir` (with
-  meta_env.json, so that eval-table can read it). Returns `dqn.train`'s result."""
-  spec = MetaSpec(ENV, low=tuple(low), n_steps=N_STEPS,
-                  env_kwargs={'random_start_fraction': 0.5})
-  cfg = dataclasses.replace(META_CONFIG, total_steps=steps, seed=seed)
-  return train_meta(MetaRun(spec, str(out_dir), cfg, resume=True), progress=progress)
+def train_here(low: list[str], n_steps: int, out_dir: Path, progress: bool = True):
+  """The meta-policy trained here over `low` on `ENV` at N = `n_steps`."""
+  spec = MetaSpec(ENV, low=tuple(low), n_steps=n_steps, env_kwargs={'random_start_fraction': 0.5},
+                  eval_env_kwargs={'random_start_fraction': 0.0})
+  return train_meta(MetaRun(spec, str(out_dir), META_CONFIG, resume=True), progress=progress)
 
 
 def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
@@ -63,33 +73,72 @@ def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   print(f'mjxnav demo on {jax.devices()[0]} -> {out}/', flush=True)
+  times = {}
 
-  # 1. The course and what the camera sees.
-  print(render_course(ENV, {}, str(out / 'course.png'), views=2, with_mujoco=False))
-
-  # 2. Low-level policies.
-  low = shipped_policies()
-  if low is None:
-    print('no shipped low-level policies found: training tiny ones (not the paper\'s)')
-    low = []
-    for i, name in enumerate(('pi1', 'pi2')):
-      cfg = dataclasses.replace(TINY_LOW, seed=i + 1)
-      train_low(LowRun('turtlebot-tiny', str(out / name), cfg,
-                       env_kwargs={'random_start_fraction': 0.9}, resume=True))
-      low.append(str(out / name))
-  else:
-    print(f'low-level policies: {", ".join(low)}')
-
-  # 3. The meta-policy.
-  meta_dir = out / 'meta'
   t0 = time.perf_counter()
-  res = train_demo_meta(low, meta_dir, steps=1_024 if quick else META_STEPS)
-  print(f'meta-policy: {res.env_steps:,} meta-steps in {time.perf_counter() - t0:.0f} s')
+  print(render_course(ENV, {}, str(out / 'course.png'), views=2, with_mujoco=False))
+  times['course map'] = time.perf_counter() - t0
 
-  # 4. The table and the activation map.
-  rec = eval_table(TableRun(ENV, str(out / 'table'), meta=str(meta_dir), low=tuple(low),
-                            n_steps=N_STEPS, episodes=32 if quick else 40, video=False))
+  low, n_steps = _shipped()
+  print(f'shipped policies: {", ".join(low)}, {SHIPPED_META} (N = {n_steps})')
+  t0 = time.perf_counter()
+  res = train_here(low, n_steps, out / 'meta')
+  times['training here'] = time.perf_counter() - t0
+  rows = dqn.read_metrics(out / 'meta')
+  print(viz.save_figure(viz.learning_curves([('trained here', rows)],
+                                            ['eval/success_rate', 'train/return_mean']),
+                        str(out / 'learning_curve.png')))
+  print(f'{TRAINED_HERE}: {res.env_steps:,} meta-steps in {times["training here"]:.0f} s')
+
+  t0 = time.perf_counter()
+  rec = eval_table(TableRun(ENV, str(out / 'table'), meta=str(SHIPPED_META), low=tuple(low),
+                            n_steps=n_steps, episodes=16 if quick else EPISODES,
+                            others={TRAINED_HERE: str(out / 'meta')}, video=not quick,
+                            video_name='episode.gif'))
+  times['table and video'] = time.perf_counter() - t0
   wall = time.perf_counter() - t_start
-  print(f'\ndemo done in {wall:.0f} s: {out}/course.png, {out}/table/table.md, '
-        f'{out}/table/activation_map.png, {out}/table/episode_ends.png')
-  return {'wall_s': wall, **rec}
+  print('\nstage times: ' + ', '.join(f'{k} {v:.0f} s' for k, v in times.items()) +
+        f'; demo done in {wall:.0f} s')
+  print(f'files: {out}/course.png, {out}/learning_curve.png, ' +
+        ', '.join(rec['files'][:1] + [f for f in rec['files'] if f.endswith(('.png', '.gif'))]))
+  (out / 'timings.json').write_text(json.dumps({**times, 'total': wall}, indent=1))
+  return {'wall_s': wall, 'times': times, **rec}
+
+
+# ------------------------------------------------------------------ the README's table
+README_BEGIN, README_END = '<!-- demo table -->', '<!-- /demo table -->'
+
+
+def readme_rows(text: str) -> dict[str, tuple[float, float, float]]:
+  """The README's demo table: row name -> (success %, low, high) as printed."""
+  if README_BEGIN not in text or README_END not in text:
+    raise ConfigError(f'the README has no demo table between {README_BEGIN} and {README_END}')
+  block = text.split(README_BEGIN, 1)[1].split(README_END, 1)[0]
+  rows = {}
+  for line in block.splitlines():
+    m = re.match(r'\|\s*([^|]+?)\s*\|[^|]*\|\s*([\d.]+)% \[([\d.]+), ([\d.]+)\]\s*\|', line)
+    if m:
+      rows[m.group(1)] = tuple(float(x) for x in m.groups()[1:])
+  if not rows:
+    raise ConfigError('the README demo table holds no row of the form '
+                      '"| name | reward | success% [lo, hi] |"')
+  return rows
+
+
+def check_readme(readme: str | Path, results: str | Path) -> list[str]:
+  """What differs between the README's demo table and a demo's results.json: each row
+  the README lists must be in the results, its success rate inside the README's 95%
+  interval (the table is not bit-stable across jax versions and CPUs). Returns the
+  differences, one line each ([] when they agree)."""
+  want = readme_rows(Path(readme).read_text())
+  got = json.loads(Path(results).read_text())['results']
+  problems = []
+  for name, (rate, lo, hi) in want.items():
+    if name not in got:
+      problems.append(f'row {name!r} of the README is not in {results}')
+      continue
+    p = 100 * got[name]['success_rate']
+    if not lo <= p <= hi:
+      problems.append(f'{name}: {p:.1f}% success here, outside the README\'s [{lo}, {hi}] '
+                      f'(README {rate}%)')
+  return problems

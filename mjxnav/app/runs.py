@@ -71,7 +71,9 @@ class TableRun(Validated):
       (`sweep_layouts.md`); sweep_episodes: episodes per row in each (default
       min(episodes, 512)); n_sweep_episodes: in the N sweep, if not those; layout_batch: layouts played at once in the layout sweep
       (`evaluation.sweep_layouts`; a GPU wants thousands of episodes a batch).
-    video: write the learned meta-policy's episode video.
+    others: more learned meta-policies over the same low-level policies, as rows
+      (row name -> train-meta run directory), paired against `meta`'s row.
+    video: write the learned meta-policy's episode video, to `video_name` (.mp4 or .gif).
   """
   env: str
   out: str
@@ -89,7 +91,9 @@ class TableRun(Validated):
   sweep_episodes: int | None = field(None, ge=1)
   n_sweep_episodes: int | None = field(None, ge=1)
   layout_batch: int = field(1, ge=1)
+  others: Mapping[str, str] = dataclasses.field(default_factory=dict)
   video: bool = True
+  video_name: str = 'episode.mp4'
 
   def _check(self):
     if not self.low and not self.meta:
@@ -172,7 +176,8 @@ def eval_table(run: TableRun) -> dict:
   rec = evaluation.eval_table(run.env, low, run.meta, run.out, n_steps=run.n_steps,
                               single=run.single, episodes=run.episodes,
                               table_episodes=run.table_episodes, seed=run.seed,
-                              env_kwargs=kwargs, video=run.video, policies=policies)
+                              env_kwargs=kwargs, video=run.video, policies=policies,
+                              others=dict(run.others) or None, video_name=run.video_name)
   sweep_episodes = run.sweep_episodes or min(run.episodes, 512)
   out = Path(run.out)
   if run.sweep_n:

@@ -135,9 +135,10 @@ def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
           single: str | None = None, env_kwargs: Mapping | None = None,
           table: Sequence[int] | None = None, trace_obs: bool = False,
           trace_info: Sequence[str] = (), policies: Sequence[str] | None = None,
-          names: Sequence[str] | None = None):
+          names: Sequence[str] | None = None, others: Mapping[str, str] | None = None):
   """The combined meta-env and the selectors of the table, in its order: the learned
-  meta-policy (`meta_dir`), the env's hand-crafted switchers
+  meta-policy (`meta_dir`), other learned meta-policies over the same low-level
+  policies (`others`: row name -> train-meta run directory), the env's hand-crafted switchers
   (`baselines.handcrafted_selectors`), the single compound policy (`single`) and each
   low-level policy alone; only those named in `policies` (short names,
   `rows.short_name`) when given.
@@ -153,6 +154,8 @@ def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
   selectors = {}
   if meta_dir:
     selectors[LEARNED] = learned_selector(meta_dir, meta, len(low))
+  for row, other in (others or {}).items():
+    selectors[row] = learned_selector(other, meta, len(low))
   selectors.update(baselines.handcrafted_selectors(meta.env, low, n_steps, table))
   if single:
     selectors[SINGLE] = baselines.constant_selector(len(low))

@@ -15,8 +15,8 @@ import jax
 from mjxnav import arena, envs
 from mjxnav.errors import ConfigError
 from mjxnav.evaluation.build import (build, eval_env_kwargs, policy_names, read_meta_spec)
-from mjxnav.evaluation.cache import (fingerprints, load_results, read_back_or_evaluate,
-                                     results_key, save_results)
+from mjxnav.evaluation.cache import (fingerprint, fingerprints, load_results,
+                                     read_back_or_evaluate, results_key, save_results)
 from mjxnav.evaluation.engine import make_evaluator, make_n_sweep
 from mjxnav.evaluation.plots import (plot_layouts, plot_sweep_n, write_activation_maps,
                                      write_episode_ends, write_episode_video)
@@ -32,11 +32,14 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
                episodes: int = 1000, table_episodes: int = 10, seed: int = 0,
                env_kwargs: dict | None = None, video: bool = True,
                max_meta_steps: int | None = None,
-               policies: Sequence[str] | None = None) -> dict[str, Any]:
+               policies: Sequence[str] | None = None, others: dict | None = None,
+               video_name: str = 'episode.mp4') -> dict[str, Any]:
   """Runs the table's sweep and writes its outputs into `out_dir`. Returns results.
 
   `policies`: only these rows (short names: learned, region, ahead, sight, single,
-  pi1, ...; `short_name`); default all. Run again into the same `out_dir` with the
+  pi1, ...; `short_name`); default all. `others`: more learned meta-policies over the
+  same low-level policies, as rows (row name -> train-meta run directory), paired
+  against the learned row. `video_name`: the episode video's file (.mp4 or .gif). Run again into the same `out_dir` with the
   same policies (checkpoints unchanged) and settings, the episodes are read back from
   its episodes.npz, not evaluated again (the video is made again).
   """
@@ -50,13 +53,16 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   if len(low) < 2:
     print(f'note: one low-level policy ({", ".join(low) or "none"}): the table has no '
           'hand-crafted rows (they switch between two)')
+  more = {'others': dict(others)} if others else {}  # (only then: tests stand in for `build`)
   meta, selectors, names = build(env_name, low, n_steps, meta_dir, single, env_kwargs,
-                                 policies=policies)
+                                 policies=policies, **more)
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
   # Run again into the same out_dir (e.g. after a layout sweep behind it was
   # interrupted), the table's episodes are read back from episodes.npz.
   prints = fingerprints(low, meta_dir, single)
+  if others:
+    prints['others'] = {row: fingerprint(d) for row, d in others.items()}
   key = results_key(env_name, prints, env_kwargs, n_steps, episodes, seed, policies,
                     max_meta_steps=max_meta_steps)
   cache = out / 'episodes.npz'
@@ -94,7 +100,7 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   if ends:
     files.append(write_episode_ends(course, results, names, out / 'episode_ends.png'))
   if video and LEARNED in selectors:
-    files.append(write_episode_video(env_name, low, n_steps, meta_dir, out / 'episode.mp4',
+    files.append(write_episode_video(env_name, low, n_steps, meta_dir, out / video_name,
                                      env_kwargs=env_kwargs, seed=seed, episodes=episodes,
                                      max_meta_steps=max_meta_steps))
   record['files'] = [str(f) for f in files if f is not None]  # what was written, in order
