@@ -1,0 +1,42 @@
+"""The demo's README check by hand: a row outside the README's interval, a missing row
+and a malformed block each say so; rows inside agree."""
+
+import json
+
+import pytest
+
+from mjxnav.app import demo
+from mjxnav.errors import ConfigError
+
+README = """# x
+<!-- demo table -->
+| policy | reward (all, 95% CI) | success (all, 95% CI) |
+|---|---|---|
+| meta-policy (learned) | 300.0 ± 20.0 | 80.0% [65.2, 89.5] |
+| hand-crafted, by sight | 250.0 ± 20.0 | 60.0% [44.6, 73.7] |
+<!-- /demo table -->
+"""
+
+
+def _results(tmp_path, rates):
+  path = tmp_path / 'results.json'
+  path.write_text(json.dumps({'results': {k: {'success_rate': v} for k, v in rates.items()}}))
+  return path
+
+
+def test_check_readme_by_hand(tmp_path):
+  readme = tmp_path / 'README.md'
+  readme.write_text(README)
+  assert demo.readme_rows(README) == {'meta-policy (learned)': (80.0, 65.2, 89.5),
+                                      'hand-crafted, by sight': (60.0, 44.6, 73.7)}
+  same = _results(tmp_path, {'meta-policy (learned)': 0.70, 'hand-crafted, by sight': 0.45,
+                             'pi1 alone': 0.0})
+  assert demo.check_readme(readme, same) == []
+  off = _results(tmp_path, {'meta-policy (learned)': 0.90, 'hand-crafted, by sight': 0.6})
+  (problem,) = demo.check_readme(readme, off)
+  assert problem.startswith('meta-policy (learned): 90.0% success here, outside')
+  missing = _results(tmp_path, {'meta-policy (learned)': 0.8})
+  assert demo.check_readme(readme, missing) == [
+      f"row 'hand-crafted, by sight' of the README is not in {missing}"]
+  with pytest.raises(ConfigError, match='no demo table'):
+    demo.readme_rows('# nothing here')
