@@ -487,18 +487,18 @@ def build_parser() -> argparse.ArgumentParser:
   s = sub.add_parser('reproduce', help="the whole Turtlebot table: train pi1, pi2, the single "
                                        'policy and the meta-policy, then evaluate',
                      description='Trains the elementary policies pi1 (brick) and pi2 (dark) '
-                                 'across layouts of their courses, the single policy and the '
-                                 'meta-policy across compound layouts, then writes the table '
-                                 'on compound layouts no policy trained on (held-out seeds, '
-                                 'fixed) with the N sweep, and the elementary policies on '
-                                 'held-out layouts of their own courses. Each stage shows '
+                                 'across layouts of their courses and evaluates them on '
+                                 'held-out layouts of their own courses, trains the single '
+                                 'policy and the meta-policy across compound layouts, then '
+                                 'writes the table on compound layouts no policy trained on '
+                                 '(held-out seeds, fixed) with the N sweep. Each stage shows '
                                  'its progress and time; killed at any point, the same '
                                  'command resumes (finished stages are skipped, a stage '
                                  'in progress continues from its last checkpoint).')
   s.add_argument('--preset', choices=('tiny', 'gpu'), default='tiny',
                  help='tiny: minutes on a CPU (tests; learns little); gpu: the full table '
                       'on one GPU')
-  s.add_argument('--stages', nargs='+', choices=('pi1', 'pi2', 'single', 'meta', 'table'),
+  s.add_argument('--stages', nargs='+', choices=('pi1', 'pi2', 'elementary', 'single', 'meta', 'table'),
                  help='only these stages (default: all, in order)')
   s.add_argument('--time-limit', type=number(0.0), metavar='MINUTES',
                  help='stop cleanly after this much wall time (the stage in progress saves); '

@@ -17,7 +17,7 @@ from mjxnav.config import Validated, field
 from mjxnav.dqn import DQNConfig
 from mjxnav.errors import ConfigError
 
-TRAIN_SEEDS = tuple(range(1000, 1128))
+TRAIN_SEEDS = tuple(range(1000, 1064))
 VAL_SEEDS = tuple(range(900, 908))
 HELDOUT_SEEDS = tuple(range(0, 24))
 
@@ -36,7 +36,7 @@ LOW_LEVEL = {
         algorithm='pqn', num_envs=8192, rollout_steps=8, epochs=2, minibatches=8,
         td_lambda=0.65, learning_rate=2.5e-4, max_grad_norm=10.0, reward_scale=0.01,
         epsilon_end=0.01, epsilon_decay_steps=10_000_000, iterations_per_chunk=25,
-        eval_every=4_000_000, eval_episodes=512, checkpoint_every=10_000_000,
+        eval_every=15_000_000, eval_episodes=512, checkpoint_every=50_000_000,
         keep_checkpoints=1),
 }
 
@@ -57,6 +57,7 @@ class Preset(Validated):
     env_kwargs: the camera (and other env options) of every env.
     episodes: per held-out layout and row; n_sweep_episodes: per layout at each N;
       layout_batch: held-out layouts evaluated at once (batches of layout_batch x episodes).
+    stage_minutes: each training stage's time budget (None: its step budget alone).
   """
   name: str
   pi1_env: str
@@ -76,6 +77,7 @@ class Preset(Validated):
   episodes: int = field(1000, ge=1)
   n_sweep_episodes: int = field(256, ge=1)
   layout_batch: int = field(8, ge=1)
+  stage_minutes: float | None = field(None, gt=0.0)
 
   def _check(self):
     sets = {'train': set(self.train_seeds), 'val': set(self.val_seeds),
@@ -100,8 +102,8 @@ PRESETS = {
         low=LOW_LEVEL['pqn'],
         meta=dataclasses.replace(
             LOW_LEVEL['pqn'], num_envs=4096, discount_mode='smdp', iterations_per_chunk=10,
-            epsilon_decay_steps=1_000_000, eval_every=1_000_000, eval_episodes=512),
-        low_steps=50_000_000, meta_steps=4_000_000, n_steps=2),
+            epsilon_decay_steps=1_000_000, eval_every=2_000_000, eval_episodes=512),
+        low_steps=50_000_000, meta_steps=4_000_000, n_steps=2, stage_minutes=2.2),
     # Minutes on 2 CPU cores: the whole pipeline on the short compound course, at 32x24
     # (the tests; it learns little).
     'tiny': Preset(

@@ -1,16 +1,19 @@
 """`mjxnav reproduce`: the whole Turtlebot table in one resumable command.
 
 Stages, in order, each into its own directory of OUT:
-  pi1     the brick behaviour, trained across TRAIN layouts of the brick courses
-  pi2     the dark behaviour, likewise on the dark courses
-  single  one policy trained across TRAIN layouts of the compound course (same budget)
-  meta    the meta-policy sequencing pi1 and pi2 across TRAIN compound layouts, at N
-  table   on HELDOUT compound layouts (no policy trained or selected on them): every
-          row of the paper's table (`table/sweep_layouts.md`, the layouts as the
-          samples of the paired intervals), the N sweep beside it (`table/sweep_n*`),
-          and pi1 / pi2 alone on HELDOUT layouts of their own elementary courses and of
-          the compound course painted in their own theme (`elementary/`)
+  pi1         the brick behaviour, trained across TRAIN layouts of the brick courses
+  pi2         the dark behaviour, likewise on the dark courses
+  elementary  pi1 / pi2 alone on HELDOUT layouts (no policy trained or selected on
+              them) of their own elementary courses and of the compound course painted
+              in their own theme (`elementary/`)
+  single      one policy trained across TRAIN layouts of the compound course (same budget)
+  meta        the meta-policy sequencing pi1 and pi2 across TRAIN compound layouts, at N
+  table       on HELDOUT compound layouts: every row of the paper's table
+              (`table/sweep_layouts.md`, the layouts as the samples of the paired
+              intervals), and the N sweep beside it (`table/sweep_n*`)
 Training evaluations pick each policy's best checkpoint on VAL layouts, from the start.
+A training stage ends at its step budget or its time budget (`Preset.stage_minutes`),
+whichever comes first.
 
 `OUT/stages.json` records each finished stage (wall time, env steps, best evaluation):
 run again, finished stages are skipped, a stage in progress resumes from its last
@@ -34,7 +37,7 @@ from mjxnav.app.runs import LowRun, MetaRun, TableRun, eval_table, train_low, tr
 from mjxnav.errors import ConfigError
 from mjxnav.hier import MetaSpec
 
-STAGES = ('pi1', 'pi2', 'single', 'meta', 'table')
+STAGES = ('pi1', 'pi2', 'elementary', 'single', 'meta', 'table')
 
 
 class _Stages:
@@ -113,8 +116,16 @@ def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
   (out / 'protocol.json').write_text(json.dumps(preset.protocol(), indent=1))
   record = _Stages(out)
   started = time.perf_counter()
-  left = lambda: (None if time_limit_min is None
-                  else max(time_limit_min - (time.perf_counter() - started) / 60, 1e-3))
+
+  def budget() -> tuple[float | None, bool]:
+    """A training stage's time limit (minutes), and whether it is the stage's own."""
+    left = (None if time_limit_min is None
+            else max(time_limit_min - (time.perf_counter() - started) / 60, 1e-3))
+    own = preset.stage_minutes
+    if own is not None and (left is None or own <= left):
+      return own, True
+    return left, False
+
   for i, stage in enumerate(s for s in STAGES if s in stages):
     if stage in record.done:
       log(f'[{i + 1}/{len(stages)}] {stage}: done before ({record.done[stage]["wall_s"]:.0f} s)')
@@ -123,12 +134,15 @@ def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
     t0 = time.perf_counter()
     if stage == 'table':
       info = _table(preset, out, log)
+    elif stage == 'elementary':
+      info = _elementary(preset, out, log)
     else:
-      res = (train_meta(meta_run(preset, out, left()), progress=progress, log=log)
+      limit, own = budget()
+      res = (train_meta(meta_run(preset, out, limit), progress=progress, log=log)
              if stage == 'meta' else
-             train_low(low_run(preset, stage, out, left()), progress=progress, log=log))
-      info = {'env_steps': res.env_steps, 'best': res.best}
-      if res.interrupted:
+             train_low(low_run(preset, stage, out, limit), progress=progress, log=log))
+      info = {'env_steps': res.env_steps, 'best': res.best, 'time_budget_reached': res.interrupted}
+      if res.interrupted and not own:
         log(f'{stage}: stopped at {res.env_steps:,} steps; run again to go on')
         return record.done
     wall = time.perf_counter() - t0
@@ -141,6 +155,11 @@ def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
 def _table(preset: presets.Preset, out: Path, log) -> dict:
   log('  table: compound course, held-out layouts')
   files = eval_table(compound_table(preset, out))['files']
+  return {'files': files, 'heldout_seeds': list(preset.heldout_seeds)}
+
+
+def _elementary(preset: presets.Preset, out: Path, log) -> dict:
+  files = []
   image = dict(preset.env_kwargs)
   for name in ('pi1', 'pi2'):
     for env in elementary_envs(preset, name):
