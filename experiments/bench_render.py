@@ -1,7 +1,7 @@
 """Benchmark: `Renderer.render` vmapped vs vmapped per-pixel `mjx.ray`, same scene and rays.
 
-    python experiments/bench_render.py --num-envs 8 64 256 --json runs/bench_render.json
-    python experiments/bench_render.py --methods columns dense --num-envs 1024 8192
+    python -m experiments.bench_render --num-envs 8 64 256 --json runs/bench_render.json
+    python -m experiments.bench_render --methods columns dense --num-envs 1024 8192
 
 For each batch size it times (a) `jax.jit(jax.vmap(renderer.render))` (RGB + depth,
 textured and lit) for each method asked for, and its depth-only cast
@@ -13,9 +13,11 @@ median of `--repeats` calls, each ended by `block_until_ready`.
 The scene (`--scene corridor`, default) is a 60-wall corridor: z-aligned brick-textured
 wall boxes (some yawed) on a checker floor plane, a directional light and the headlight;
 each env's camera gets its own pose along the corridor, level, 0.15 m above the floor.
-`--scene course:NAME` builds a course from `mjxnav.arena` instead, when that exists.
+`--scene course:NAME` takes a course of `mjxnav.arena` instead (its floor, walls and
+lights, a camera on a mocap body).
 
-Importable: `run_benchmark(...)` returns the results as a dict.
+Importable: `run_benchmark(...)` returns the results as a dict; `make_scene`,
+`batched_data` and `time_call` serve `render_gallery` and `render_profile`.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjxnav import arena
 from mjxnav._mjx import mujoco, mjx
 from mjxnav.renderer import Renderer, brick_texture
 
@@ -150,7 +153,6 @@ def make_scene(scene: str, n_walls: int = 60):
     spec, segs = corridor_spec(n_walls)
     m = spec.compile()
   elif scene.startswith('course:'):
-    from mjxnav import arena  # the lead's course builder (may not exist yet)
     course = arena.make_course(scene.split(':', 1)[1])
     spec = mujoco.MjSpec()
     course.add_to_spec(spec)
@@ -190,7 +192,9 @@ def batched_data(m, camera: str, segs: np.ndarray, num_envs: int, seed: int = 0)
 
 
 # ------------------------------------------------------------------------- timing
-def _time(fn, arg, repeats: int):
+def time_call(fn, arg, repeats: int):
+  """(median seconds of `repeats` calls of `fn(arg)`, first call's extra seconds: the
+  compile)."""
   t0 = time.perf_counter()
   jax.block_until_ready(fn(arg))
   first = time.perf_counter() - t0
@@ -235,14 +239,14 @@ def run_benchmark(num_envs=(8, 64), width: int = 64, height: int = 48,
     row = {'num_envs': b}
     for meth, r in renderers.items():
       fn = jax.jit(jax.vmap(r.render))
-      run, comp = _time(fn, batch, repeats)
+      run, comp = time_call(fn, batch, repeats)
       row[meth] = {'fps': b / run, 'seconds': run, 'compile_s': comp}
       if depth_only:
-        run, _ = _time(jax.jit(jax.vmap(r.depth)), batch, repeats)
+        run, _ = time_call(jax.jit(jax.vmap(r.depth)), batch, repeats)
         row[meth]['depth_only_fps'] = b / run
     if ray_max_envs is None or b <= ray_max_envs:
       fn = jax.jit(jax.vmap(ray_frame))
-      run, comp = _time(fn, batch, max(1, min(repeats, 3)))
+      run, comp = time_call(fn, batch, max(1, min(repeats, 3)))
       row['mjx_ray'] = {'fps': b / run, 'seconds': run, 'compile_s': comp}
       # Sanity: the renderer's depth equals mjx.ray's on these rays.
       dist, _ = fn(batch)

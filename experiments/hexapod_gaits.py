@@ -1,6 +1,6 @@
 """Measures the hexapod's two CPG gaits and a hand-made switcher.
 
-  PYTHONPATH=. python experiments/hexapod_gaits.py [--out runs/hexapod_gaits]
+  python -m experiments.hexapod_gaits [--out runs/hexapod_gaits]
 
 Prints a table (flat-ground speed, foot clearance, obstacle crossing and goal times
 on the terrain course) and writes PNGs to --out: foot height vs time on flat ground,
@@ -119,13 +119,13 @@ def camera_views(env, trace, index, times, path):
   plt.close(fig)
 
 
-def main():
+def main(argv=None):
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument('--out', default='runs/hexapod_gaits')
   parser.add_argument('--flat-seconds', type=float, default=10.0)
   parser.add_argument('--terrain-seconds', type=float, default=16.0)
   parser.add_argument('--no-snapshots', action='store_true')
-  args = parser.parse_args()
+  args = parser.parse_args(argv)
   os.makedirs(args.out, exist_ok=True)
   import matplotlib  # pylint: disable=import-outside-toplevel
   matplotlib.use('Agg')

@@ -1,6 +1,6 @@
 """Side-by-side PNGs: this renderer vs `mujoco.Renderer` (OpenGL) on a few scenes.
 
-    MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa python experiments/render_gallery.py --out runs/gallery
+    MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa python -m experiments.render_gallery --out runs/gallery
 
 Each PNG holds, left to right: mujoco.Renderer RGB, ours RGB, ours depth (grey, near =
 bright), both at the same resolution; one row per resolution (64x48 upscaled, and a
@@ -17,12 +17,11 @@ import sys
 
 import jax
 import numpy as np
+from PIL import Image
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_render import make_scene  # noqa: E402
-
-from mjxnav._mjx import mujoco, mjx  # noqa: E402
-from mjxnav.renderer import Renderer  # noqa: E402
+from experiments.bench_render import make_scene
+from mjxnav._mjx import mujoco, mjx
+from mjxnav.renderer import Renderer
 
 
 def terrain_model():
@@ -69,11 +68,10 @@ def upscale(img, f):
 
 
 def main(argv=None):
-  p = argparse.ArgumentParser()
+  p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
   p.add_argument('--out', default='runs/gallery')
   a = p.parse_args(argv)
   os.makedirs(a.out, exist_ok=True)
-  from PIL import Image
 
   m, cam, segs = make_scene('corridor')
   d = mujoco.MjData(m)

@@ -1,9 +1,9 @@
 """Where the renderer's time goes: variants of one frame, timed, plus the compiled HLO.
 
-    python experiments/render_profile.py --num-envs 16384 --json runs/render_profile.json
-    python experiments/render_profile.py --num-envs 64 --hlo runs/render_hlo.txt   # CPU check
+    python -m experiments.render_profile --num-envs 16384 --json runs/render_profile.json
+    python -m experiments.render_profile --num-envs 64 --hlo runs/render_hlo.txt   # CPU check
 
-On the Turtlebot compound course (as `bench_render.py --scene course:compound`), times
+On the Turtlebot compound course (as `bench_render --scene course:compound`), times
 `jax.vmap` of:
 
   full        render (columns, textured, lit: what the env's camera does)
@@ -37,15 +37,13 @@ import importlib
 import json
 import os
 import re
-import sys
 
 import jax
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from experiments import bench_render  # noqa: E402
-from mjxnav.renderer import pallas as renderer_pallas  # noqa: E402
-from mjxnav.renderer import Renderer  # noqa: E402
+from experiments import bench_render
+from mjxnav.renderer import pallas as renderer_pallas
+from mjxnav.renderer import Renderer
 
 _BYTES = {'pred': 1, 's8': 1, 'u8': 1, 's16': 2, 'u16': 2, 'f16': 2, 'bf16': 2,
           's32': 4, 'u32': 4, 'f32': 4, 's64': 8, 'u64': 8, 'f64': 8}
@@ -158,7 +156,7 @@ def main(argv=None):
     for name, (r, fn_name) in variants.items():
       fn = jax.jit(jax.vmap(getattr(r, fn_name) if isinstance(fn_name, str) else fn_name))
       try:
-        run, comp = bench_render._time(fn, batch, args.repeats)
+        run, comp = bench_render.time_call(fn, batch, args.repeats)
       except Exception as exc:  # a kernel that does not lower here: say so, go on
         row[name] = {'error': f'{type(exc).__name__}: {str(exc)[:2000]}'}
         print(f'envs={b:6d} {name:10s} FAILED {type(exc).__name__}: {str(exc)[:300]}', flush=True)

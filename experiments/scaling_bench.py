@@ -11,8 +11,8 @@ Scaling modes:
          num_envs and batch_size grow with n (how one uses more GPUs: more envs).
   strong the global `--num-envs` and `--batch-size` fixed, split over n devices.
 
-    python experiments/scaling_bench.py --env turtlebot-env1 --json runs/scaling.json
-    python experiments/scaling_bench.py --cpu-devices 4 --env probe-pixel-corridor \\
+    python -m experiments.scaling_bench --env turtlebot-env1 --json runs/scaling.json
+    python -m experiments.scaling_bench --cpu-devices 4 --env probe-pixel-corridor \\
         --envs-per-device 64 --chunks 2      # CPU: exercises the code, times nothing real
 
 On CPU, forced host devices (`--cpu-devices`, XLA_FLAGS) share the same cores: their
@@ -55,9 +55,11 @@ def main(argv=None):
     os.environ['JAX_PLATFORMS'] = 'cpu'
     os.environ['XLA_FLAGS'] = (os.environ.get('XLA_FLAGS', '') +
                                f' --xla_force_host_platform_device_count={args.cpu_devices}')
+  # Imported once XLA_FLAGS and JAX_PLATFORMS are set: jax reads them when it starts.
   import jax
   import mjxnav
-  from mjxnav import bench, config as config_lib, distributed, dqn
+  from mjxnav import config as config_lib, distributed, dqn
+  from mjxnav.app import bench
 
   local = jax.local_device_count()
   counts = args.devices or sorted({*[2 ** i for i in range(local.bit_length())
