@@ -7,7 +7,7 @@ it can only react once the feet meet the block, or switch at the time (the torso
 progress is not in its input) it learned. The region switcher reads the true region
 label, so it moves with the block by construction.
 
-    python experiments/hexapod_placements.py --meta runs/hexmove/cam --out runs/hexmove/cam_x \\
+    python -m experiments.hexapod_placements --meta runs/hexmove/cam --out runs/hexmove/cam_x \\
         --obstacle-x 0.6 0.8 1.0 1.2 --episodes 32
 
 For each placement: the table's rows (learned, region switcher, fast gait alone, high
@@ -23,19 +23,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
+import numpy as np
+
+from mjxnav import evaluation
 
 
 def high_gait_shares(result, zone, high: int) -> tuple[float, float, float]:
   """Share of the low-level steps run on the high gait (meta-action `high`) with the
   torso before, inside and after the obstacle region `zone` (x interval), over every
   episode's trace (NaN where no step fell in a part)."""
-  import numpy as np
   x, active = result.trace_xy[..., 0], result.trace_active
   ran = active >= 0
   parts = (x < zone[0], (x >= zone[0]) & (x < zone[1]), x >= zone[1])
@@ -53,19 +53,15 @@ def main(argv=None):
   p.add_argument('--seed', type=int, default=0)
   args = p.parse_args(argv)
 
-  import jax
-  import numpy as np
-  from mjxnav import evaluation, hier
-
   spec = evaluation.read_meta_spec(args.meta)
-  if spec['env'] != 'hexapod-terrain':
-    raise SystemExit(f"{args.meta} was trained on {spec['env']}, not hexapod-terrain")
-  if 'high' not in spec['low']:
-    raise SystemExit(f"{args.meta} sequences {spec['low']}, not the 'high' gait")
-  high = spec['low'].index('high')  # meta-actions index train-meta's --low list
+  if spec.env != 'hexapod-terrain':
+    raise SystemExit(f"{args.meta} was trained on {spec.env}, not hexapod-terrain")
+  if 'high' not in spec.low:
+    raise SystemExit(f"{args.meta} sequences {list(spec.low)}, not the 'high' gait")
+  high = spec.low.index('high')  # meta-actions index train-meta's --low list
   out = Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
-  base = {k: v for k, v in spec.get('env_kwargs', {}).items() if k != 'obstacle_x'}
+  base = {k: v for k, v in spec.env_kwargs.items() if k != 'obstacle_x'}
   record = {'meta': args.meta, 'episodes': args.episodes, 'seed': args.seed,
             'env_kwargs': base, 'device': str(jax.devices()[0]), 'placements': []}
   t_start = time.perf_counter()
@@ -74,10 +70,10 @@ def main(argv=None):
   traces = {}
   for x in args.obstacle_x:
     t0 = time.perf_counter()
-    meta, selectors, names = evaluation.build('hexapod-terrain', spec['low'], spec['n_steps'],
+    meta, selectors, names = evaluation.build('hexapod-terrain', spec.low, spec.n_steps,
                                               args.meta, None, {**base, 'obstacle_x': x})
     results = evaluation.make_evaluator(meta, selectors, args.episodes,
-                                  keep_traces=args.episodes)(jax.random.PRNGKey(args.seed))
+                                        keep_traces=args.episodes)(jax.random.PRNGKey(args.seed))
     dt = meta.env.dt
     zone = meta.env.course.zone
     rows = {}
@@ -93,7 +89,7 @@ def main(argv=None):
       pct = ' / '.join('-' if np.isnan(v) else f'{100 * v:.0f}%' for v in shares)
       lines.append(f"| {x:.2f} | {name} | {100 * s['success_rate']:.0f}% | "
                    f"{s['return_mean']:.1f} | {goal} | {pct} |")
-    evaluation.write_activation_maps(meta, results, names[:len(spec['low'])],
+    evaluation.write_activation_maps(meta, results, names[:len(spec.low)],
                                      out / f'activation_map_x{x:.2f}.png')
     record['placements'].append({'obstacle_x': x, 'rows': rows,
                                  'wall_s': time.perf_counter() - t0})
