@@ -164,7 +164,7 @@ def learning_curves(runs: Sequence[tuple[str, Sequence[dict]]],
                     metrics: Sequence[str] = CURVE_METRICS, x: str = 'env_steps'):
   """One panel per metric, one line per run, against `x` (env steps by default).
 
-  `runs` are (label, metrics.jsonl rows) pairs (`runner.read_metrics`); a metric a run
+  `runs` are (label, metrics.jsonl rows) pairs (`dqn.read_metrics`); a metric a run
   never logged is left out of its panel (eval/* rows exist only where it evaluated).
   """
   plt = pyplot()
