@@ -22,7 +22,7 @@ from typing import Any, Sequence
 from mjxnav.errors import ConfigError
 
 __all__ = ['Check', 'field', 'validate', 'Validated', 'check_of', 'apply_overrides', 'build',
-           'to_dict', 'from_dict', 'check_types']
+           'to_dict', 'from_dict', 'check_types', 'check_out_file', 'FIGURE_FORMATS']
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,7 +68,15 @@ class Check:
       out.append(self.le + 1 if float(self.le).is_integer() else self.le + 1e-3)
     if self.lt is not None:
       out.append(self.lt)
+    if self.choices is not None:
+      out.append(_not_a_choice(self.choices))
     return out
+
+
+def _not_a_choice(choices: tuple):
+  if all(isinstance(c, str) for c in choices):
+    return 'not-' + '-'.join(map(str, choices))
+  return max(c for c in choices if isinstance(c, (int, float))) + 1
 
 
 def _num(x) -> str:
@@ -164,15 +172,19 @@ def validate(cfg) -> None:
       args = [a for a in typing.get_args(typ) if a is not Ellipsis]
       if ((check.min_len is not None and len(v) < check.min_len) or
           (check.max_len is not None and len(v) > check.max_len)):
-        want = (f'{check.min_len} to {check.max_len}' if check.max_len is not None and
-                check.min_len != check.max_len else
-                f'exactly {check.min_len}' if check.max_len is not None else
-                f'at least {check.min_len}')
-        _refuse(cls, f.name, v, f'{want} items')
+        lo = check.min_len or 0
+        want = (f'{lo} to {check.max_len}' if check.max_len is not None and
+                lo != check.max_len else
+                f'exactly {lo}' if check.max_len is not None else f'at least {lo}')
+        _refuse(cls, f.name, v, f'{want} item{"" if want.endswith(" 1") else "s"}',
+                verb='have')
       for item in v:
         problem = _scalar_problem(args[0], item) if args else None
         if problem or _bound_problem(check, item):
-          _refuse(cls, f.name, v, f'items that are {problem or check.describe()}')
+          items = _PLURAL.get(problem or _KIND.get(args[0] if args else None), 'items')
+          bound = '' if check.describe() == 'any value' else f' {check.describe()}'
+          _refuse(cls, f.name, v, f'{items}{bound}' if check.choices is None
+                  else f'items that are {check.describe()}', verb='hold')
       continue
     problem = _scalar_problem(typ, v)
     if problem:
@@ -185,8 +197,13 @@ def validate(cfg) -> None:
               else f'{what} {check.describe()}')
 
 
-def _refuse(cls, name, v, want):
-  raise ConfigError(f'{cls.__name__}.{name} must be {want}, got {v!r}')
+_KIND = {int: 'an integer', float: 'a finite number', str: 'a string', bool: 'true or false'}
+_PLURAL = {'an integer': 'integers', 'a finite number': 'finite numbers', 'a number': 'numbers',
+           'a string': 'strings', 'true or false': 'booleans'}
+
+
+def _refuse(cls, name, v, want, verb='be'):
+  raise ConfigError(f'{cls.__name__}.{name} must {verb} {want}, got {v!r}')
 
 
 class Validated:
@@ -328,3 +345,22 @@ def from_dict(cls, data: dict[str, Any]):
       kwargs[f.name] = value
   del hints
   return cls(**kwargs)
+
+
+# ---------------------------------------------------------------- output files
+
+FIGURE_FORMATS = ('png', 'pdf', 'svg', 'jpg', 'jpeg')
+
+
+def check_out_file(path: str, formats: Sequence[str]) -> str:
+  """`path` (a file to write) when its extension names one of `formats` and it is not
+  a directory; else a one-line ConfigError. Checked before any work, as the format
+  comes from the extension."""
+  import os
+  ext = os.path.splitext(str(path))[1].lower().lstrip('.')
+  if ext not in formats:
+    raise ConfigError(f'{str(path)!r} is not a {"/".join(formats)} file (the format comes '
+                      'from the extension)')
+  if os.path.isdir(path):
+    raise ConfigError(f'{str(path)!r} is a directory; give a file name')
+  return str(path)

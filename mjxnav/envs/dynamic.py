@@ -57,6 +57,7 @@ else drive.
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
@@ -80,44 +81,44 @@ TURN_EFFICIENCY = 0.937
 
 @dataclasses.dataclass(frozen=True)
 class DynamicConfig(turtlebot.TurtlebotConfig):
-  """`TurtlebotConfig` with other defaults and the obstacles' layout and motion."""
+  """`TurtlebotConfig` with other defaults and the obstacles' layout and motion (each
+  field's range declared beside it, the rules between fields in `_check`)."""
   course: str = 'dynamic'
-  obs: str = 'lidar'
-  frame_stack: int = 2
-  reward: str = 'progress'
-  progress_scale: float = 20.0
-  n_moving: int = 3  # boxes sliding across the corridor
-  n_static: int = 2  # boxes standing beside the centreline
-  obstacle_size: float = 0.15  # m, side of the square footprint
-  moving_amplitude: float = 0.36  # m, half the sweep (from the centreline)
-  static_offset: float = 0.22  # m, from the centreline (alternating sides)
-  speed_min: float = 0.04  # m/s
-  speed_max: float = 0.12  # m/s (the robot drives at 0.25)
-  yield_distance: float = 0.5  # m, the hand-crafted switcher's threshold
+  obs: Literal['rgb', 'gray', 'lidar'] = 'lidar'
+  frame_stack: int = config_lib.field(2, ge=1)
+  reward: Literal['paper', 'progress'] = 'progress'
+  progress_scale: float = config_lib.field(20.0, gt=0.0)
+  n_moving: int = config_lib.field(3, ge=0)  # boxes sliding across the corridor
+  n_static: int = config_lib.field(2, ge=0)  # boxes standing beside the centreline
+  obstacle_size: float = config_lib.field(0.15, gt=0.0)  # m, side of the square footprint
+  # m, half the sweep (from the centreline)
+  moving_amplitude: float = config_lib.field(0.36, gt=0.0)
+  static_offset: float = config_lib.field(0.22, ge=0.0)  # m, from the centreline (alternating)
+  speed_min: float = config_lib.field(0.04, gt=0.0)  # m/s
+  speed_max: float = config_lib.field(0.12, gt=0.0)  # m/s (the robot drives at 0.25)
+  yield_distance: float = config_lib.field(0.5, gt=0.0)  # m, the hand-crafted switcher's threshold
 
-  def validate(self) -> 'DynamicConfig':
-    super().validate()
+  def _check(self) -> None:
+    super()._check()
     if self.layout_pool:
       raise ConfigError('layout_pool is not available on the dynamic-obstacle envs (their '
                         'obstacles are placed from the layout); use course_seed')
     spec = arena.COURSES[self.course]
     free = spec.cell_size / 2 - spec.wall_thickness / 2  # centreline to wall surface
     h = self.obstacle_size / 2
-    if self.n_moving < 0 or self.n_static < 0:
-      raise ConfigError('n_moving and n_static must be >= 0')
-    if not 0 < self.obstacle_size < spec.cell_size:
-      raise ConfigError(f'obstacle_size must be in (0, {spec.cell_size}) m')
-    if not 0 < self.speed_min <= self.speed_max:
-      raise ConfigError('need 0 < speed_min <= speed_max (m/s)')
-    if self.n_moving and not 0 < self.moving_amplitude <= free - h + 1e-9:
+    if self.obstacle_size >= spec.cell_size:
+      raise ConfigError(f'obstacle_size must be in (0, {spec.cell_size}) m on course '
+                        f'{self.course!r}, got {self.obstacle_size}')
+    if self.speed_min > self.speed_max:
+      raise ConfigError(f'speed_min ({self.speed_min}) must not exceed speed_max '
+                        f'({self.speed_max}) (m/s)')
+    if self.n_moving and self.moving_amplitude > free - h + 1e-9:
       raise ConfigError(f'moving_amplitude must be in (0, {free - h:.3f}] m on course '
-                        f'{self.course!r} (the box must stay between the walls)')
-    if self.n_static and not 0 <= self.static_offset <= free - h + 1e-9:
+                        f'{self.course!r} (the box must stay between the walls), got '
+                        f'{self.moving_amplitude}')
+    if self.n_static and self.static_offset > free - h + 1e-9:
       raise ConfigError(f'static_offset must be in [0, {free - h:.3f}] m on course '
-                        f'{self.course!r}')
-    if self.yield_distance <= 0:
-      raise ConfigError('yield_distance must be > 0 m')
-    return self
+                        f'{self.course!r}, got {self.static_offset}')
 
 
 @dataclasses.dataclass(frozen=True)

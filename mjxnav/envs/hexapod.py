@@ -159,8 +159,9 @@ def make_course(name: str, obstacle_height: float = 0.06,
 
 
 @dataclasses.dataclass(frozen=True)
-class HexapodConfig:
-  """Options of the hexapod env (validated on construction).
+class HexapodConfig(config_lib.Validated):
+  """Options of the hexapod env (each field's range declared beside it, checked on
+  construction).
 
   Attributes:
     course: 'terrain' or 'flat'.
@@ -185,48 +186,21 @@ class HexapodConfig:
 
   course: Literal['terrain', 'flat'] = 'terrain'
   obs: Literal['rgb', 'proprio'] = 'rgb'
-  obstacle_height: float = 0.06
-  obstacle_x: float = 0.8
-  n_substeps: int = 4
-  forward_reward: float = 100.0
-  fall_penalty: float = 10.0
-  fall_height: float = 0.05
-  max_tilt_deg: float = 60.0
-  reset_noise: float = 0.02
-  episode_length: int = 0
-  width: int = 64
-  height: int = 48
-  solver_iterations: int = 5
-  ls_iterations: int = 8
-
-  def __post_init__(self):
-    def check(ok, msg):
-      if not ok:
-        raise ConfigError(f'HexapodConfig: {msg}')
-    check(self.course in ('terrain', 'flat'),
-          f"course must be 'terrain' or 'flat', got {self.course!r}")
-    check(self.obs in ('rgb', 'proprio'), f"obs must be 'rgb' or 'proprio', got {self.obs!r}")
-    check(0.0 < self.obstacle_height <= 0.2,
-          f'obstacle_height must be in (0, 0.2] m, got {self.obstacle_height}')
-    # So the obstacle region (from 0.35 m before the face) starts at x >= 0.2 m, clear
-    # of the start, and the block ends >= 0.2 m before the goal at 1.8 m.
-    check(0.55 <= self.obstacle_x <= 1.3,
-          f'obstacle_x must be in [0.55, 1.3] m (the block starts after the start zone '
-          f'and ends before the goal at 1.8 m), got {self.obstacle_x}')
-    check(1 <= self.n_substeps <= 50, f'n_substeps must be in [1, 50], got {self.n_substeps}')
-    check(0.0 < self.fall_height < 0.11,
-          f'fall_height must be in (0, 0.11) m (the torso stands at ~0.113 m), '
-          f'got {self.fall_height}')
-    check(0.0 < self.max_tilt_deg < 180.0,
-          f'max_tilt_deg must be in (0, 180), got {self.max_tilt_deg}')
-    check(0.0 <= self.reset_noise <= 0.3,
-          f'reset_noise must be in [0, 0.3], got {self.reset_noise}')
-    check(self.episode_length >= 0,
-          f'episode_length must be >= 0 (0 = course default), got {self.episode_length}')
-    check(self.width >= 8 and self.height >= 8,
-          f'width and height must be >= 8 pixels, got {self.width}x{self.height}')
-    check(self.solver_iterations >= 1 and self.ls_iterations >= 1,
-          'solver_iterations and ls_iterations must be >= 1')
+  obstacle_height: float = config_lib.field(0.06, gt=0.0, le=0.2)
+  # The obstacle region (from 0.35 m before the face) starts at x >= 0.2 m, clear of
+  # the start, and the 0.3 m block ends >= 0.2 m before the goal at 1.8 m.
+  obstacle_x: float = config_lib.field(0.8, ge=0.55, le=1.3)
+  n_substeps: int = config_lib.field(4, ge=1, le=50)
+  forward_reward: float = config_lib.field(100.0, gt=0.0)
+  fall_penalty: float = config_lib.field(10.0, ge=0.0)
+  fall_height: float = config_lib.field(0.05, gt=0.0, lt=0.11)  # the torso stands at ~0.113 m
+  max_tilt_deg: float = config_lib.field(60.0, gt=0.0, lt=180.0)
+  reset_noise: float = config_lib.field(0.02, ge=0.0, le=0.3)
+  episode_length: int = config_lib.field(0, ge=0)  # 0: the course's default
+  width: int = config_lib.field(64, ge=8)
+  height: int = config_lib.field(48, ge=8)
+  solver_iterations: int = config_lib.field(5, ge=1)
+  ls_iterations: int = config_lib.field(8, ge=1)
 
 
 # Time limits (control steps of 20 ms). Terrain: 10 s, where the fast/high/fast switcher

@@ -23,15 +23,16 @@ with the SMDP discount Q(0) = gamma**d0.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 
-import numpy as np
-
+from mjxnav import config as config_lib
 from mjxnav.envs import base  # (imports mjx quietly, before brax)
 from mjxnav.envs.base import stack_info
 from mjxnav._mjx import mujoco
-from mjxnav.errors import ConfigError, unknown
+from mjxnav.errors import unknown
 from brax.envs import base as brax_base  # noqa: E402
 
 State = brax_base.State
@@ -135,6 +136,13 @@ class Continuing(ProbeEnv):
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class DiscountConfig(config_lib.Validated):
+  """`probe-discount`'s option: `info['duration']` of its two steps (one per step: an
+  index past the end would clamp silently under jit)."""
+  duration: tuple[int, ...] = config_lib.field((1, 1), ge=1, min_len=2, max_len=2)
+
+
 class Discount(ProbeEnv):
   """Two steps: obs 0 (reward 0) then obs 1 (reward +1, done).
 
@@ -144,14 +152,8 @@ class Discount(ProbeEnv):
 
   horizon = 2
 
-  def __init__(self, duration=(1, 1)):
-    try:
-      self.duration = tuple(int(d) for d in duration)
-    except (TypeError, ValueError):
-      self.duration = ()
-    # One duration per step (an index past the end would clamp silently under jit).
-    if len(self.duration) != 2 or min(self.duration) < 1:
-      raise ConfigError(f'duration must be two integers >= 1 (one per step), got {duration!r}')
+  def __init__(self, config: DiscountConfig | None = None):
+    self.duration = (config or DiscountConfig()).duration
 
   def _obs(self, phase, ctx):
     return jnp.reshape(jnp.minimum(phase, 1).astype(jnp.float32), (1,))
@@ -210,6 +212,12 @@ class Fault(Constant):
                        reward=jnp.where(bad, 1e6, out.reward))
 
 
+@dataclasses.dataclass(frozen=True)
+class PixelCorridorConfig(config_lib.Validated):
+  """`probe-pixel-corridor`'s option: rows with an obstacle to pass."""
+  length: int = config_lib.field(10, ge=1)
+
+
 class PixelCorridor(base.NavEnv):
   """A 3-lane corridor seen from above in a 12x16 RGB uint8 image; dodge the obstacles.
 
@@ -230,10 +238,8 @@ class PixelCorridor(base.NavEnv):
   num_actions = 3
   H, W = 12, 16
 
-  def __init__(self, length: int = 10):
-    if length < 1:
-      raise ConfigError(f'length must be >= 1, got {length}')
-    self.length = int(length)
+  def __init__(self, config: PixelCorridorConfig | None = None):
+    self.length = (config or PixelCorridorConfig()).length
 
   def reset(self, rng: jax.Array) -> State:
     rng, sub = jax.random.split(rng)
@@ -302,6 +308,16 @@ SPRING_XML = """<mujoco model="probe-spring">
 </mujoco>"""
 
 
+@dataclasses.dataclass(frozen=True)
+class SpringConfig(config_lib.Validated):
+  """`probe-spring`'s options (see `Spring`)."""
+  stiffness: float = config_lib.field(10.0, ge=0.0)  # N/m
+  timestep: float = config_lib.field(0.01, gt=0.0)   # s, of a physics step
+  n_substeps: int = config_lib.field(25, ge=1)       # physics steps per control step
+  push: float = 1.0  # N, of action 1: any finite force, either way
+  nan_at_step: int = config_lib.field(-1, ge=-1)     # -1: never
+
+
 class Spring(base.MjxEnv):
   """The smallest MJX env: a 1 kg mass on a slide joint with a spring, for physics faults.
 
@@ -321,21 +337,13 @@ class Spring(base.MjxEnv):
 
   num_actions = 2
 
-  def __init__(self, stiffness: float = 10.0, timestep: float = 0.01,
-               n_substeps: int = 25, push: float = 1.0, nan_at_step: int = -1):
-    number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
-    if not (number(stiffness) and stiffness >= 0):
-      raise ConfigError(f'stiffness must be a finite number >= 0, got {stiffness!r}')
-    if not (number(timestep) and timestep > 0):
-      raise ConfigError(f'timestep must be a number > 0, got {timestep!r}')
-    if not (number(push) and isinstance(n_substeps, int) and isinstance(nan_at_step, int)):
-      raise ConfigError('push must be a number, n_substeps and nan_at_step integers; got '
-                        f'{push!r}, {n_substeps!r}, {nan_at_step!r}')
+  def __init__(self, config: SpringConfig | None = None):
+    c = config or SpringConfig()
     mj_model = mujoco.MjModel.from_xml_string(
-        SPRING_XML.format(timestep=float(timestep), stiffness=float(stiffness)))
-    super().__init__(mj_model, int(n_substeps))
-    self.push = float(push)
-    self.nan_at_step = int(nan_at_step)
+        SPRING_XML.format(timestep=c.timestep, stiffness=c.stiffness))
+    super().__init__(mj_model, c.n_substeps)
+    self.push = float(c.push)
+    self.nan_at_step = c.nan_at_step
 
   def _obs(self, data):
     return jnp.concatenate([data.qpos, data.qvel]).astype(jnp.float32)
@@ -380,4 +388,12 @@ def make_probe(kind: str, **kwargs) -> brax_base.Env:
              'pixel-corridor': PixelCorridor, 'spring': Spring}
   if kind not in classes:
     raise unknown('probe', kind, classes)
-  return classes[kind](**kwargs)
+  config = CONFIGS.get(kind)
+  if config is None:
+    return classes[kind](**kwargs)  # no options: an unknown one is a TypeError
+  return classes[kind](config_lib.build(config, kwargs, f'probe-{kind}'))
+
+
+# The probes with options, and their config classes.
+CONFIGS = {'discount': DiscountConfig, 'pixel-corridor': PixelCorridorConfig,
+           'spring': SpringConfig}

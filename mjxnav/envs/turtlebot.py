@@ -55,7 +55,7 @@ from mjxnav import config as config_lib
 from mjxnav._mjx import mujoco, mjx
 from mjxnav.envs import base
 from mjxnav.errors import ConfigError, unknown
-from mjxnav.renderer import SHADINGS, Renderer
+from mjxnav.renderer import METHODS, SHADINGS, Renderer
 
 MODEL_PATH = os.path.join(os.path.dirname(os.path.dirname(__file__)), 'models', 'turtlebot.xml')
 WHEEL_RADIUS = 0.033
@@ -76,74 +76,63 @@ EPISODE_LENGTHS = {'env1': 400, 'env2': 500, 'env1-long': 400, 'env2-long': 500,
 
 
 @dataclasses.dataclass(frozen=True)
-class TurtlebotConfig:
-  """Static configuration of a Turtlebot env (changing it recompiles)."""
-  course: str = 'env1'
-  course_seed: int = 0
+class TurtlebotConfig(config_lib.Validated):
+  """Static configuration of a Turtlebot env (changing it recompiles).
+
+  Each field declares what it allows (`config.field`), checked on construction with
+  the rules between fields (`_check`): a bad value is a one-line `ConfigError`.
+  """
+  course: str = 'env1'  # a key of arena.COURSES (checked in `_check`: courses can be added)
+  course_seed: int = config_lib.field(0, ge=0)
   obs: Literal['rgb', 'gray', 'lidar'] = 'rgb'
-  width: int = 64
-  height: int = 48
-  frame_stack: int = 1
-  lidar_rays: int = 360
-  lidar_max_range: float = 3.5
-  lidar_min_range: float = 0.12
+  width: int = config_lib.field(64, ge=1)   # camera pixels
+  height: int = config_lib.field(48, ge=1)
+  frame_stack: int = config_lib.field(1, ge=1)
+  lidar_rays: int = config_lib.field(360, ge=1)
+  lidar_max_range: float = config_lib.field(3.5, gt=0.0)  # m
+  lidar_min_range: float = config_lib.field(0.12, ge=0.0)  # m
   reward: Literal['paper', 'progress'] = 'paper'
-  progress_scale: float = 100.0  # reward per metre along the centreline ('progress')
-  collision_penalty: float = -200.0
+  # Reward per metre along the centreline ('progress').
+  progress_scale: float = config_lib.field(100.0, gt=0.0)
+  collision_penalty: float = config_lib.field(-200.0, le=0.0)  # the reward of a collision
   goal_bootstraps: bool = True
-  forward_speed: float = 0.25  # m/s
-  turn_speed: float = 0.1  # m/s of the base along the arc
-  turn_rate: float = 1.25  # rad/s
-  n_substeps: int = 5
-  collision_distance: float = 0.12  # m, from the LIDAR site
-  random_start_fraction: float = 0.0  # start in any cell of the first fraction of the path
-  start_jitter_xy: float = 0.04  # m, uniform, along and across the corridor
-  start_jitter_yaw: float = 0.2  # rad, uniform
-  episode_length: int = 0  # 0: the course's default (EPISODE_LENGTHS)
-  render_method: str = 'auto'
-  render_shading: str = 'auto'  # Renderer.build's shading: 'auto', 'xla' or 'pallas'
+  forward_speed: float = config_lib.field(0.25, gt=0.0)  # m/s
+  turn_speed: float = config_lib.field(0.1, gt=0.0)  # m/s of the base along the arc
+  turn_rate: float = config_lib.field(1.25, gt=0.0)  # rad/s
+  n_substeps: int = config_lib.field(5, ge=1)
+  collision_distance: float = config_lib.field(0.12, gt=0.0)  # m, from the LIDAR site
+  # Start in any cell of the first fraction of the path.
+  random_start_fraction: float = config_lib.field(0.0, ge=0.0, le=1.0)
+  # Uniform start jitter: m along and across the corridor, rad of yaw.
+  start_jitter_xy: float = config_lib.field(0.04, ge=0.0)
+  start_jitter_yaw: float = config_lib.field(0.2, ge=0.0)
+  episode_length: int = config_lib.field(0, ge=0)  # 0: the course's default (EPISODE_LENGTHS)
+  render_method: str = config_lib.field('auto', choices=METHODS)
+  # Renderer.build's shading: 'auto', 'xla' or 'pallas'.
+  render_shading: str = config_lib.field('auto', choices=SHADINGS)
   # () or (grid x, grid y, walls): the course at these sizes (`arena.LayoutPadding`),
   # so that layouts padded alike share compilations (`TurtlebotEnv.use_layout`).
-  layout_pad: tuple[int, ...] = ()
+  layout_pad: tuple[int, ...] = config_lib.field((), ge=1)
   # Course seeds: each episode on one of these layouts, drawn at reset (`LayoutPoolEnv`;
   # e.g. to train across layouts). The env's own layout is then the pool's first.
-  layout_pool: tuple[int, ...] = ()
+  layout_pool: tuple[int, ...] = config_lib.field((), ge=0)
 
-  def validate(self) -> 'TurtlebotConfig':
+  def _check(self) -> None:
+    """The rules between fields (each field's own range is declared beside it)."""
     if self.course not in arena.COURSES:
       raise unknown('course', self.course, arena.COURSES)
-    if self.obs not in ('rgb', 'gray', 'lidar'):
-      raise ConfigError(f"obs must be 'rgb', 'gray' or 'lidar', got {self.obs!r}")
-    if self.render_shading not in SHADINGS:
-      raise unknown('render_shading', self.render_shading, SHADINGS)
-    if self.reward not in ('paper', 'progress'):
-      raise ConfigError(f"reward must be 'paper' or 'progress', got {self.reward!r}")
-    for name in ('width', 'height', 'frame_stack', 'lidar_rays', 'n_substeps'):
-      if getattr(self, name) < 1:
-        raise ConfigError(f'{name} must be >= 1, got {getattr(self, name)}')
-    if self.course_seed < 0:
-      raise ConfigError(f'course_seed must be >= 0, got {self.course_seed}')
-    if not all(isinstance(s, int) and not isinstance(s, bool)
-               for s in (*self.layout_pool, *self.layout_pad)):
-      raise ConfigError('layout_pool and layout_pad hold integers (e.g. --env-set '
-                        f'layout_pool=0,3,5), got {self.layout_pool!r}, {self.layout_pad!r}')
-    if self.layout_pool and (min(self.layout_pool) < 0 or
-                             len(set(self.layout_pool)) != len(self.layout_pool)):
+    if len(set(self.layout_pool)) != len(self.layout_pool):
       raise ConfigError(f'layout_pool must hold distinct course seeds >= 0, got '
                         f'{tuple(self.layout_pool)}')
-    if self.layout_pad and (len(self.layout_pad) != 3 or min(self.layout_pad) < 1):
+    if self.layout_pad and len(self.layout_pad) != 3:
       raise ConfigError('layout_pad must be () or three positive integers (grid x, grid y, '
                         f'walls), got {tuple(self.layout_pad)}')
-    if not 0.0 <= self.random_start_fraction <= 1.0:
-      raise ConfigError('random_start_fraction must be in [0, 1]')
-    if self.episode_length < 0:
-      raise ConfigError('episode_length must be >= 0 (0 = course default)')
+    if self.lidar_min_range >= self.lidar_max_range:
+      raise ConfigError(f'lidar_min_range ({self.lidar_min_range}) must be below '
+                        f'lidar_max_range ({self.lidar_max_range})')
     if not self.episode_length and self.course not in EPISODE_LENGTHS:
       raise ConfigError(f'course {self.course!r} has no default episode length '
                         '(EPISODE_LENGTHS): set episode_length')
-    if self.turn_rate <= 0 or self.turn_speed <= 0:
-      raise ConfigError(f'turn_speed and turn_rate must be > 0, got {self.turn_speed}, '
-                        f'{self.turn_rate}')
     if self.turn_speed / self.turn_rate < WHEEL_SEPARATION / 2 - 1e-9:
       raise ConfigError('turn_speed / turn_rate below half the wheel separation would '
                         'spin the inner wheel backwards; turns must be forward arcs')
@@ -158,6 +147,11 @@ class TurtlebotConfig:
       raise ConfigError(f'forward_speed / turn_speed + turn_rate ask a wheel for {fastest:.2f} '
                         f'rad/s, over its actuator limit of {WHEEL_CTRL_LIMIT} rad/s (at most '
                         f'{WHEEL_CTRL_LIMIT * WHEEL_RADIUS:.3f} m/s straight ahead)')
+
+  def validate(self) -> 'TurtlebotConfig':
+    """Checks the config again (it is checked when made) and returns it."""
+    config_lib.validate(self)
+    self._check()
     return self
 
 
@@ -198,7 +192,7 @@ class TurtlebotEnv(base.MjxEnv):
   layouts_as_data = True
 
   def __init__(self, config: TurtlebotConfig = TurtlebotConfig()):
-    self.config = config.validate()
+    self.config = config
     self.course = arena.make_course(config.course, config.course_seed,
                                     tuple(config.layout_pad) or None)
     mj_model = self._build_model(self.course)
@@ -437,7 +431,6 @@ class LayoutPoolEnv(TurtlebotEnv):
   layouts_as_data = False  # it already is a set of layouts
 
   def __init__(self, config: TurtlebotConfig):
-    config = config.validate()
     pool = tuple(int(s) for s in config.layout_pool)
     if not pool:
       raise ConfigError('LayoutPoolEnv needs a layout_pool (course seeds)')
