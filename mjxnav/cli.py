@@ -21,7 +21,7 @@ import sys
 from mjxnav import config as config_lib
 from mjxnav.errors import ConfigError, MjxnavError
 
-FIGURE_FORMATS = ('png', 'pdf', 'svg', 'jpg', 'jpeg')
+FIGURE_FORMATS = config_lib.FIGURE_FORMATS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -44,6 +44,7 @@ def integer(lo: int):
       raise argparse.ArgumentTypeError(f'must be an integer >= {lo}, got {text!r}')
     return int(value)
   parse.__name__ = f'integer >= {lo}'
+  parse.check = config_lib.Check(ge=lo)  # what it allows, as a config field declares it
   return parse
 
 
@@ -58,19 +59,26 @@ def number(gt: float):
       raise argparse.ArgumentTypeError(f'must be a finite number > {gt:g}, got {text!r}')
     return value
   parse.__name__ = f'number > {gt:g}'
+  parse.check = config_lib.Check(gt=gt)
   return parse
 
 
 def out_file(*formats: str):
   """An argparse type: an output path whose extension is one of `formats`."""
   def parse(text: str) -> str:
-    ext = os.path.splitext(text)[1].lower().lstrip('.')
-    if ext not in formats:
-      raise argparse.ArgumentTypeError(
-          f'{text!r} is not a {"/".join(formats)} file (the format comes from the extension)')
-    return text
+    try:
+      return config_lib.check_out_file(text, formats)
+    except ConfigError as e:
+      raise argparse.ArgumentTypeError(str(e)) from None
   parse.__name__ = 'output path'
   return parse
+
+
+def out_dir(text: str) -> str:
+  """An argparse type: an output directory (it may exist, but not as a file)."""
+  if os.path.exists(text) and not os.path.isdir(text):
+    raise argparse.ArgumentTypeError(f'{text!r} exists and is not a directory; choose another')
+  return text
 
 
 COUNT, POSITIVE, SEED = integer(1), integer(1), integer(0)
@@ -94,7 +102,8 @@ def _eval_env_option(p):
 
 
 def _train_options(p, steps_help: str):
-  p.add_argument('--out', required=True, help='run directory (checkpoints, metrics.jsonl, tb/)')
+  p.add_argument('--out', required=True, type=out_dir,
+                 help='run directory (checkpoints, metrics.jsonl, tb/)')
   p.add_argument('--steps', type=POSITIVE, help=steps_help)
   p.add_argument('--num-envs', type=POSITIVE, help='parallel envs')
   p.add_argument('--seed', type=SEED, help='PRNG seed')
@@ -410,7 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
                       'the full table): learned, region, ahead, sight, single, and each '
                       'low-level policy by name (pi1, pi2, ...)')
   s.add_argument('--no-video', action='store_true')
-  s.add_argument('--out', required=True, help='output directory')
+  s.add_argument('--out', required=True, type=out_dir, help='output directory')
   s.set_defaults(fn=cmd_eval_table)
 
   s = sub.add_parser('combine-layouts', help='one layout table from several eval-table --course-seeds runs',
@@ -425,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  'once, from the later run.')
   s.add_argument('runs', nargs='+', metavar='RUN_DIR', help='the --out directories of the runs')
   s.add_argument('--env', help='environment name for the table\'s title (default: the runs\' own)')
-  s.add_argument('--out', required=True, help='output directory')
+  s.add_argument('--out', required=True, type=out_dir, help='output directory')
   s.set_defaults(fn=cmd_combine_layouts)
 
   s = sub.add_parser('plot', help='learning curves of training runs to a PNG',
@@ -471,7 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
   s.set_defaults(fn=cmd_check_model)
 
   s = sub.add_parser('demo', help='the main job on a small built-in default (CPU is fine)')
-  s.add_argument('--out', default='runs/demo', help='output directory')
+  s.add_argument('--out', default='runs/demo', type=out_dir, help='output directory')
   s.add_argument('--quick', action='store_true', help='an even smaller run (smoke test)')
   s.set_defaults(fn=cmd_demo)
 
@@ -491,7 +500,7 @@ def build_parser() -> argparse.ArgumentParser:
                       'on one GPU')
   s.add_argument('--stages', nargs='+', choices=('pi1', 'pi2', 'single', 'meta', 'table'),
                  help='only these stages (default: all, in order)')
-  s.add_argument('--out', required=True, help='output directory')
+  s.add_argument('--out', required=True, type=out_dir, help='output directory')
   s.set_defaults(fn=cmd_reproduce)
   return p
 

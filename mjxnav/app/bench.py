@@ -328,6 +328,8 @@ def run(env_names: Sequence[str], num_envs: Sequence[int], sections: Sequence[st
   """All asked-for sections for every env and batch size (envs built with the config
   overrides `env_kwargs`); prints as it goes. `train_configs`: the learners of the train
   and profile sections (default `learner_configs(('dqn', 'pqn'))`)."""
+  if json_path:
+    config_lib.check_out_file(json_path, ('json',))
   configs = train_configs or learner_configs(('dqn', 'pqn'))
   rows: list[Row] = []
   print(f'device: {device_description()}, jax {jax.__version__}')

@@ -10,6 +10,7 @@ import jax
 import numpy as np
 
 from mjxnav import arena, dqn, envs, viz
+from mjxnav import config as config_lib
 from mjxnav.envs import base
 from mjxnav.envs.base import MjxEnv
 from mjxnav.errors import ConfigError, ModelError
@@ -34,7 +35,7 @@ def check_env(name: str, env_kwargs: Mapping | None = None, needs: str | Sequenc
   env = env if env is not None else envs.make(name, **dict(env_kwargs or {}))
   for need in needs:
     if not NEEDS[need](env):
-      raise ConfigError(f'env {name!r} ({spec.summary}) has no {need}, which this command '
+      raise ConfigError(f'env {name!r} ({spec.summary}) lacks {need}, which this command '
                         'needs; see `mjxnav envs`')
   return env
 
@@ -43,6 +44,7 @@ def render_course(env_name: str, env_kwargs: Mapping, out: str, views: int = 3, 
                   with_mujoco: bool = True) -> str:
   """A course map with `views` camera frames along the path (and MuJoCo's own renderer
   beside each, `with_mujoco`) written to `out`; returns the path."""
+  config_lib.check_out_file(out, config_lib.FIGURE_FORMATS)
   env = check_env(env_name, env_kwargs, 'a course map')
   course = env.course
   frames = []
@@ -87,6 +89,7 @@ def _camera_frames(env, renderer, poses, seed: int, with_mujoco: bool) -> list:
 def plot_curves(runs: Sequence[str], labels: Sequence[str], metrics: Sequence[str] | None,
                 out: str) -> str:
   """Learning curves of training runs (their metrics.jsonl) written to `out`."""
+  config_lib.check_out_file(out, config_lib.FIGURE_FORMATS)
   got = [(label, dqn.read_metrics(r)) for label, r in zip(labels, runs)]
   empty = [r for r, (_, rows) in zip(runs, got) if not rows]
   if empty:
