@@ -7,8 +7,10 @@
 
 orbax writes each save to a temporary directory renamed on completion, so a crash
 mid-save leaves nothing that lists as a step. A step whose files were damaged later
-(truncated, missing, foreign) is skipped: `RunCheckpoints.restore` falls back to the
-newest step that reads, and says so; `load_policy` likewise.
+(cut short, missing, foreign) is skipped: `RunCheckpoints.restore` falls back to the
+newest step that restores and says which step it skipped and why (`damage`, a few
+words naming the file); `load_policy` likewise. When no step reads, the error is one
+short line: the run directory, the steps and what to do.
 
 orbax refuses zero-size arrays, and every MJX env state holds some (`act`,
 `mocap_pos`, ... of a model without actuators or mocap bodies): they are saved as a
@@ -17,11 +19,14 @@ one-element stand-in and restored as zeros of their shape (they hold no data).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
+import re
+import sys
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -54,22 +59,19 @@ def jsonable(x):
 
 def manager(path: Path, keep: int | None, read_only: bool = False) -> ocp.CheckpointManager:
   """An orbax manager of one directory of steps (synchronous saves)."""
-  log = logging.getLogger('absl')
-  level = log.level
-  if read_only:  # orbax warns that a read-only manager will not save: as asked.
-    log.setLevel(logging.ERROR)
-  try:
+  # orbax warns that a read-only manager will not save (as asked), and logs a damaged
+  # step's _CHECKPOINT_METADATA with its content: `_reading` keeps both quiet.
+  with _reading():
     options = ocp.CheckpointManagerOptions(
         max_to_keep=keep, create=not read_only, enable_async_checkpointing=False,
         read_only=read_only, cleanup_tmp_directories=not read_only)
     return ocp.CheckpointManager(path.absolute(), options=options)
-  finally:
-    log.setLevel(level)
 
 
 def read_meta(mngr: ocp.CheckpointManager, step: int) -> dict:
   """The meta (JSON) of `step`; raises what orbax raises when it is damaged."""
-  return mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))['meta']
+  with _reading():
+    return mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))['meta']
 
 
 def latest_meta(path: Path) -> dict | None:
@@ -83,6 +85,106 @@ def latest_meta(path: Path) -> dict | None:
     except Exception:  # noqa: BLE001 - damaged: an older step may read
       continue
   return None
+
+
+# ---------------------------------------------------------------- damaged steps
+
+_ABS_PATH = re.compile(r'/[^\s"\'\[\],\\]+')
+_DIGEST = re.compile(r'([0-9a-f]{8})[0-9a-f]{8,}')
+
+
+def _shorten(m: re.Match) -> str:
+  return m.group(1) + '...'  # a data file's digest name: its first 8 hex digits
+
+
+def damage(e: BaseException, step_dir: Path, item: str) -> str:
+  """What is wrong with checkpoint `step_dir`, in a few words naming the file, from
+  what orbax or tensorstore raised while reading its `item` (meta, params, state):
+  their messages hold whole storage specs, thousands of characters."""
+  text = str(e)
+  low = text.lower()
+  root = str(step_dir.absolute()) + '/'
+  files = [p.rstrip('.:') for p in _ABS_PATH.findall(text)]
+  files = [p for p in files if p.startswith(root) and not (p.endswith('/') or Path(p).is_dir())]
+  if 'byte range' in low and 'not valid for value of size' in low:
+    what = 'cut short'
+  elif (isinstance(e, (FileNotFoundError, KeyError)) or text.startswith('NOT_FOUND')
+        or 'does not exist' in low or 'not found' in low):
+    what = 'missing'
+  else:
+    what = 'corrupt or foreign'
+  if files:  # the last one named is the innermost (the data file under the item)
+    return f'{_DIGEST.sub(_shorten, files[-1][len(root):])} is {what}'
+  return f'{item}/ is {what}' if what == 'missing' and isinstance(e, KeyError) else \
+      f'a file of {item}/ is {what}'
+
+
+def summarize(damaged, most: int = 3) -> str:
+  """`damaged` notes joined by '; ', the first `most` of them (one short line)."""
+  more = len(damaged) - most
+  return '; '.join(damaged[:most]) + (f'; {more} more' if more > 0 else '')
+
+
+@contextlib.contextmanager
+def _reading():
+  """Around orbax reads of a step that may be damaged: orbax logs what it could not
+  parse (a damaged _CHECKPOINT_METADATA, with the file's content) at ERROR level,
+  and the caller reports the damage itself, in one line. A failed read also leaves
+  echoes behind (`_silence_echoes`)."""
+  log = logging.getLogger('absl')
+  level = log.level
+  log.setLevel(logging.CRITICAL)
+  try:
+    yield
+  except Exception:
+    _silence_echoes()
+    raise
+  finally:
+    log.setLevel(level)
+
+
+_echoes_silenced = False
+
+
+def _silence_echoes() -> None:
+  """Keeps the echoes of a failed orbax restore off stderr, from then on.
+
+  orbax closes its event loop on a restore's first error while tensorstore's other
+  reads of that restore are still in flight. When they finish they call into the
+  closed loop, and Python prints `RuntimeError: Event loop is closed` as an
+  unraisable exception (with a traceback), maybe long after (at exit); their tasks,
+  collected with their errors never retrieved, are logged by asyncio with the whole
+  storage spec. Both are about a step already reported as damaged; any other
+  unraisable exception or asyncio record passes.
+  """
+  global _echoes_silenced
+  if _echoes_silenced:
+    return
+  _echoes_silenced = True
+  previous = sys.unraisablehook
+
+  def hook(unraisable):
+    e, tb = unraisable.exc_value, unraisable.exc_traceback
+    codes = [getattr(unraisable.object, 'cr_code', None)]  # a coroutine closed unfinished
+    while tb is not None:
+      codes.append(tb.tb_frame.f_code)
+      tb = tb.tb_next
+    names = {c.co_name for c in codes if c is not None}
+    files = [c.co_filename for c in codes if c is not None]
+    closed_loop = (isinstance(e, RuntimeError) and str(e) == 'Event loop is closed'
+                   and 'call_soon_threadsafe' in names)
+    if not (closed_loop or any(f'orbax{os.sep}checkpoint' in f for f in files)):
+      previous(unraisable)
+
+  sys.unraisablehook = hook
+  logging.getLogger('asyncio').addFilter(_not_a_read_echo)
+
+
+def _not_a_read_echo(record: logging.LogRecord) -> bool:
+  e = record.exc_info[1] if record.exc_info else None
+  echo = ('exception was never retrieved' in record.getMessage() and e is not None
+          and ('tensorstore' in str(e).lower() or re.match(r'[A-Z_]+: ', str(e))))
+  return not echo
 
 
 # ---------------------------------------------------------------- zero-size leaves
@@ -122,6 +224,16 @@ def _replicated(tree):
 
 # ---------------------------------------------------------------- a run's checkpoints
 
+class Restored(NamedTuple):
+  """What `RunCheckpoints.restore` found: the step it restored, that step's meta and
+  state dict, and the newer steps it skipped as damaged ('last/STEP: why', newest
+  first)."""
+  step: int
+  meta: dict
+  state: dict
+  skipped: tuple[str, ...] = ()
+
+
 class RunCheckpoints:
   """The `last` and `best` checkpoints of one run directory."""
 
@@ -131,14 +243,19 @@ class RunCheckpoints:
     self.best_dir = self.out / 'checkpoints' / 'best'
     self.last = manager(self.last_dir, keep)
     self.best = manager(self.best_dir, 1)
+    self._damaged: set[int] = set()  # `last` steps `restore` skipped: saved over
 
   def close(self) -> None:
     self.last.close()
     self.best.close()
 
   def save_last(self, step: int, meta: dict, params, state: dict) -> None:
-    """Saves `state` (a dict of TrainState fields) and `params` as step `step`."""
-    if self.last.latest_step() == step:
+    """Saves `state` (a dict of TrainState fields) and `params` as step `step` (in
+    place of a damaged step of that number that `restore` skipped)."""
+    if step in self._damaged:
+      self.last.delete(step)
+      self._damaged.discard(step)
+    elif self.last.latest_step() == step:
       return
     self.last.save(step, args=ocp.args.Composite(
         meta=ocp.args.JsonSave(jsonable(meta)), params=ocp.args.StandardSave(params),
@@ -162,40 +279,40 @@ class RunCheckpoints:
         continue
     return None
 
-  def restore(self, abstract_state: Callable[[dict], dict],
-              log: Callable[[str], None] | None = None) -> tuple[int, dict, dict] | None:
-    """The newest `last` step that restores whole: (step, meta, state dict), or None
-    when there is no step at all.
+  def restore(self, abstract_state: Callable[[dict], dict]) -> Restored | None:
+    """The newest `last` step that restores whole, or None when there is no step.
 
     `abstract_state(meta)` gives the restore targets (ShapeDtypeStructs with shardings)
-    of the fields that step holds. A damaged step is skipped with a note to `log`.
+    of the fields that step holds. Damaged newer steps are skipped (`Restored.skipped`
+    says which and why) and saved over when the run gets back to them.
 
     Raises:
-      CheckpointError: steps exist but none restores (one line: the run, the steps,
-        what to do).
+      CheckpointError: steps exist but none restores (one line: the run, the steps
+        and why, what to do).
     """
     steps = sorted(self.last.all_steps(), reverse=True)
     if not steps:
       return None
     damaged = []
     for step in steps:
+      item = 'meta'
       try:
         meta = read_meta(self.last, step)
         abstract = abstract_state(meta)
-        restored = self.last.restore(step, args=ocp.args.Composite(
-            state=ocp.args.StandardRestore(_restore_target(abstract))))['state']
+        item = 'state'
+        with _reading():
+          restored = self.last.restore(step, args=ocp.args.Composite(
+              state=ocp.args.StandardRestore(_restore_target(abstract))))['state']
       except (CheckpointError, ConfigError):
         raise
       except Exception as e:  # noqa: BLE001 - orbax/tensorstore/json: a damaged step
-        damaged.append(f'{step} ({type(e).__name__})')
-        if log:
-          log(f'{self.last_dir / str(step)} is damaged ({type(e).__name__}); trying an '
-              'older step')
+        damaged.append(f'last/{step}: {damage(e, self.last_dir / str(step), item)}')
+        self._damaged.add(step)
         continue
-      return step, meta, _rebuild(restored, abstract)
+      return Restored(step, meta, _rebuild(restored, abstract), tuple(damaged))
     raise CheckpointError(
-        f'{self.out}: no checkpoint in {self.last_dir} restores (damaged steps: '
-        f'{", ".join(damaged)}); delete them, or start a new out_dir')
+        f'{self.out}: no checkpoint restores ({summarize(damaged)}); restore the run '
+        'directory from a copy, or train into a new --out')
 
 
 # ---------------------------------------------------------------- policies
@@ -245,23 +362,27 @@ def load_policy(path: str | os.PathLike, which: str = 'best') -> tuple[Any, dict
   for d in dirs:
     try:
       mngr = manager(d, None, read_only=True)
-      steps = sorted(mngr.all_steps(), reverse=True)
+      with _reading():
+        steps = sorted(mngr.all_steps(), reverse=True)
     except Exception:  # noqa: BLE001 - not a checkpoint directory
       continue
     for step in steps:
+      item = 'meta'
       try:
         meta = read_meta(mngr, step)
-        cfg, params = _read_params(mngr, step, meta)
+        item = 'params'
+        with _reading():
+          cfg, params = _read_params(mngr, step, meta)
       except Exception as e:  # noqa: BLE001 - orbax/json/shape errors: damaged
-        damaged.append(f'{d / str(step)} ({type(e).__name__})')
+        damaged.append(f'{d.name}/{step}: {damage(e, d / str(step), item)}')
         continue
       seed = int((meta.get('best') or {}).get('seed', 0) or 0)
       if cfg.num_seeds > 1:
         params = jax.tree.map(lambda x: x[seed], params)
       return params, dict(meta, seed_index=seed, checkpoint=str(d / str(step)))
   if damaged:
-    raise CheckpointError(f'{path}: no checkpoint reads (damaged: {"; ".join(damaged)}); '
-                          'retrain, or restore the run directory from a copy')
+    raise CheckpointError(f'{path}: no checkpoint reads ({summarize(damaged)}); restore the '
+                          'run directory from a copy, or train the policy again')
   raise CheckpointError(f'{path} holds no finished checkpoint (expected a run directory '
                         'with checkpoints/best or checkpoints/last)')
 

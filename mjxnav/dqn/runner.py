@@ -217,8 +217,8 @@ class _Run:
   # ---------------------------------------------------------------- start
   def start(self, key: jax.Array, resume: bool, env_obj, env_name: str) -> tuple[TrainState, int]:
     """The state to train from: restored from `last` (resume) or fresh; its env steps."""
-    restored = self.ckpt.restore(lambda meta: self._abstract(meta, key, env_obj, env_name),
-                                 self.log) if resume else None
+    restored = self.ckpt.restore(lambda meta: self._abstract(meta, key, env_obj, env_name)
+                                 ) if resume else None
     if restored is None:
       if resume and self.log:
         self.log(f'no finished checkpoint in {self.ckpt.last_dir}; starting a new run')
@@ -226,7 +226,7 @@ class _Run:
         _truncate_jsonl(self.out / 'metrics.jsonl', -1)
       step, ts = 0, self.trainer.init(key)
     else:
-      step, ts = self._resumed(*restored, key)
+      step, ts = self._resumed(restored, key)
     # A crash between a best save and the next `last` save leaves a best checkpoint newer
     # than the restored step. Keep it (a finished, evaluated policy) and compare against it.
     self.best = _better(self.best, self.ckpt.latest_best(), self.cfg.best_by)
@@ -244,7 +244,8 @@ class _Run:
                         shapes, self.trainer.state_sharding)
     return _present(full, fields)
 
-  def _resumed(self, step: int, meta: dict, restored: dict, key) -> tuple[int, TrainState]:
+  def _resumed(self, found: ckpt.Restored, key) -> tuple[int, TrainState]:
+    step, meta, restored = found.step, found.meta, found.state
     self.resume_count = int(meta.get('resume_count', 0)) + 1
     if meta['replay_saved']:  # every field came from the checkpoint (None: PQN has none)
       ts = TrainState(**{**{f.name: None for f in dataclasses.fields(TrainState)}, **restored})
@@ -258,7 +259,10 @@ class _Run:
     if self.primary:
       _truncate_jsonl(self.out / 'metrics.jsonl', env_steps)
     if self.log:
-      self.log(f'resuming from {self.ckpt.last_dir / str(step)} at {env_steps:,} env steps')
+      skipped = (f' (skipped the damaged {ckpt.summarize(found.skipped)}; a new save replaces '
+                 f'{"it" if len(found.skipped) == 1 else "them"})' if found.skipped else '')
+      self.log(f'resuming from {self.ckpt.last_dir / str(step)} at {env_steps:,} env '
+               f'steps{skipped}')
     return env_steps, ts
 
   # ---------------------------------------------------------------- logs
@@ -391,6 +395,10 @@ def train(env, config: DQNConfig | None = None, out_dir: str | os.PathLike = 'ru
   if saved is not None:
     check_resumable(saved, cfg)
   env_obj, env_name = _make_env(env, env_kwargs)
+  if not isinstance(getattr(env_obj, 'num_actions', None), int):
+    raise ConfigError(f'env {env_name!r} has continuous actions and the Q-learners pick '
+                      'discrete ones: train a meta-policy over its behaviours instead '
+                      f'(mjxnav train-meta --env {env_name} --low ...)')
   if eval_env_kwargs:
     eval_env, _ = _make_env(env, {**(env_kwargs or {}), **eval_env_kwargs})
   distributed.check_same({'config': config_lib.to_dict(cfg), 'env': env_name,
