@@ -143,26 +143,27 @@ def _reading():
     log.setLevel(level)
 
 
-_echoes_silenced = False
-
-
 def _silence_echoes() -> None:
   """Keeps the echoes of a failed orbax restore off stderr, from then on.
 
   orbax closes its event loop on a restore's first error while tensorstore's other
   reads of that restore are still in flight. When they finish they call into the
   closed loop, and Python prints `RuntimeError: Event loop is closed` as an
-  unraisable exception (with a traceback), maybe long after (at exit); their tasks,
-  collected with their errors never retrieved, are logged by asyncio with the whole
-  storage spec. Both are about a step already reported as damaged; any other
-  unraisable exception or asyncio record passes.
+  unraisable exception (with a traceback), maybe long after (at exit); coroutines of
+  orbax's closed unfinished are unraisable too, and their tasks, collected with their
+  errors never retrieved, are logged by asyncio with the whole storage spec. All are
+  about a step already reported as damaged; any other unraisable exception or asyncio
+  record passes. (Installed again after each failed read, should another hook have
+  replaced it: pytest does between tests.)
   """
-  global _echoes_silenced
-  if _echoes_silenced:
-    return
-  _echoes_silenced = True
-  previous = sys.unraisablehook
+  if not getattr(sys.unraisablehook, 'mjxnav_echo_filter', False):
+    sys.unraisablehook = _echo_filter(sys.unraisablehook)
+  log = logging.getLogger('asyncio')
+  if _not_a_read_echo not in log.filters:
+    log.addFilter(_not_a_read_echo)
 
+
+def _echo_filter(previous):
   def hook(unraisable):
     e, tb = unraisable.exc_value, unraisable.exc_traceback
     codes = [getattr(unraisable.object, 'cr_code', None)]  # a coroutine closed unfinished
@@ -175,9 +176,8 @@ def _silence_echoes() -> None:
                    and 'call_soon_threadsafe' in names)
     if not (closed_loop or any(f'orbax{os.sep}checkpoint' in f for f in files)):
       previous(unraisable)
-
-  sys.unraisablehook = hook
-  logging.getLogger('asyncio').addFilter(_not_a_read_echo)
+  hook.mjxnav_echo_filter = True
+  return hook
 
 
 def _not_a_read_echo(record: logging.LogRecord) -> bool:
