@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import types
 import typing
 from typing import Any, Sequence
@@ -346,7 +347,6 @@ def check_out_file(path: str, formats: Sequence[str]) -> str:
   """`path` (a file to write) when its extension names one of `formats` and it is not
   a directory; else a one-line ConfigError. Checked before any work, as the format
   comes from the extension."""
-  import os
   ext = os.path.splitext(str(path))[1].lower().lstrip('.')
   if ext not in formats:
     raise ConfigError(f'{str(path)!r} is not a {"/".join(formats)} file (the format comes '

@@ -49,6 +49,7 @@ ANY_VALUE = {
     ('TableRun', 'out'): 'a directory path',
     ('TableRun', 'meta'): 'a run directory, checked when read',
     ('TableRun', 'single'): 'a run directory, checked when read',
+    ('TableRun', 'video_name'): 'a file name under out; its format comes from the extension',
     ('MetaSpec', 'low'): 'gait names or run directories, checked when loaded',
     ('MetaSpec', 'names'): 'labels', ('TableRun', 'low'): 'as MetaSpec.low',
     ('TableRun', 'policies'): 'row names, checked against the table\'s rows',
@@ -157,7 +158,7 @@ def _subcommands():
 
 # Flags (and positionals) whose value is free text, checked where it is used.
 TEXT = {'env', 'low', 'policy', 'meta', 'single', 'labels', 'metrics', 'sections', 'mjcf',
-        'runs', 'policies'}
+        'runs', 'policies', 'check'}
 KEY_VALUE = {'set', 'env_set', 'eval_env_set'}  # KEY=VALUE: checked by the config classes
 
 
