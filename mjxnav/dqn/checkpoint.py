@@ -25,6 +25,7 @@ import math
 import os
 import re
 import sys
+import warnings
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
@@ -130,15 +131,14 @@ def _reading():
   """Around orbax reads of a step that may be damaged: orbax logs what it could not
   parse (a damaged _CHECKPOINT_METADATA, with the file's content) at ERROR level,
   and the caller reports the damage itself, in one line. A failed read also leaves
-  echoes behind (`_silence_echoes`)."""
+  echoes behind (`_silence_echoes`), some before its error reaches this frame: the
+  filters go in before the read."""
   log = logging.getLogger('absl')
   level = log.level
   log.setLevel(logging.CRITICAL)
+  _silence_echoes()
   try:
     yield
-  except Exception:
-    _silence_echoes()
-    raise
   finally:
     log.setLevel(level)
 
@@ -151,31 +151,54 @@ def _silence_echoes() -> None:
   closed loop, and Python prints `RuntimeError: Event loop is closed` as an
   unraisable exception (with a traceback), maybe long after (at exit); coroutines of
   orbax's closed unfinished are unraisable too, and their tasks, collected with their
-  errors never retrieved, are logged by asyncio with the whole storage spec. All are
-  about a step already reported as damaged; any other unraisable exception or asyncio
-  record passes. (Installed again after each failed read, should another hook have
-  replaced it: pytest does between tests.)
+  errors never retrieved, are logged by asyncio with the whole storage spec, and
+  those never started warn when collected. All are about a step already reported as
+  damaged; any other unraisable exception, warning or asyncio record passes.
+  (Installed again before each read, should another hook have replaced it: pytest
+  does between tests.)
   """
   if not getattr(sys.unraisablehook, 'mjxnav_echo_filter', False):
     sys.unraisablehook = _echo_filter(sys.unraisablehook)
+  # A late callback may print its error through sys.excepthook instead (PyErr_Print).
+  if not getattr(sys.excepthook, 'mjxnav_echo_filter', False):
+    sys.excepthook = _excepthook_filter(sys.excepthook)
   log = logging.getLogger('asyncio')
   if _not_a_read_echo not in log.filters:
     log.addFilter(_not_a_read_echo)
+  # ... and orbax's coroutines that the closed loop never ran warn when collected.
+  warnings.filterwarnings('ignore', message=_UNAWAITED_ORBAX, category=RuntimeWarning)
+
+
+# The coroutines of orbax's metadata store left unawaited by a closed loop.
+_UNAWAITED_ORBAX = r"coroutine '\w*(Store|Metadata\w*)\.\w+' was never awaited"
 
 
 def _echo_filter(previous):
   def hook(unraisable):
-    e, tb = unraisable.exc_value, unraisable.exc_traceback
-    codes = [getattr(unraisable.object, 'cr_code', None)]  # a coroutine closed unfinished
-    while tb is not None:
-      codes.append(tb.tb_frame.f_code)
-      tb = tb.tb_next
-    names = {c.co_name for c in codes if c is not None}
-    files = [c.co_filename for c in codes if c is not None]
-    closed_loop = (isinstance(e, RuntimeError) and str(e) == 'Event loop is closed'
-                   and 'call_soon_threadsafe' in names)
-    if not (closed_loop or any(f'orbax{os.sep}checkpoint' in f for f in files)):
+    # (a coroutine closed unfinished names itself in `object`)
+    if not _is_read_echo(unraisable.exc_value, unraisable.exc_traceback,
+                         [getattr(unraisable.object, 'cr_code', None)]):
       previous(unraisable)
+  hook.mjxnav_echo_filter = True
+  return hook
+
+
+def _is_read_echo(e, tb, extra_codes=()) -> bool:
+  codes = list(extra_codes)
+  while tb is not None:
+    codes.append(tb.tb_frame.f_code)
+    tb = tb.tb_next
+  names = {c.co_name for c in codes if c is not None}
+  files = [c.co_filename for c in codes if c is not None]
+  closed_loop = (isinstance(e, RuntimeError) and str(e) == 'Event loop is closed'
+                 and 'call_soon_threadsafe' in names)
+  return closed_loop or any(f'orbax{os.sep}checkpoint' in f for f in files)
+
+
+def _excepthook_filter(previous):
+  def hook(kind, value, tb):
+    if not _is_read_echo(value, tb):
+      previous(kind, value, tb)
   hook.mjxnav_echo_filter = True
   return hook
 
