@@ -44,9 +44,9 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
   a batch, which fills a GPU where E alone does not; a layout's episodes then depend on
   G (a batch of another size rounds `mjx.step` apart), never on the other layouts.
 
-  With `keep_traces=0` the episodes run in a `while_loop` that ends when the last
-  episode of the batch has ended, not after `max_meta_steps`: the same outcomes (an
-  ended episode is frozen either way), and no step is spent on finished batches.
+  The episodes run in a `while_loop` that ends when the last episode of the batch has
+  ended, not after `max_meta_steps`; the traces (of the first `keep_traces` episodes)
+  are written step by step.
   """
   if num_episodes < 1:
     raise ConfigError(f'num_episodes must be >= 1, got {num_episodes}')
@@ -95,16 +95,25 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
 
     zero = jnp.zeros((), jnp.float32)
     carry0 = (state, zero, zero, zero, zero, zero)
-    if keep_traces:
-      carry, (xy, active, region) = jax.lax.scan(body, carry0, keys)
-      traces = (xy.reshape(-1, 2), active.reshape(-1), region.reshape(-1))
-    else:  # no traces to record: stop once the episode has ended (under vmap: all have)
-      _, carry = jax.lax.while_loop(
-          lambda tc: (tc[0] < steps) & (tc[1][1] == 0),
-          lambda tc: (tc[0] + 1, body(tc[1], keys[tc[0]])[0]), (0, carry0))
-      n = meta_env.n_steps * steps
-      traces = (jnp.zeros((n, 2), jnp.float32), jnp.full((n,), -1, jnp.int32),
-                jnp.full((n,), -1, jnp.int32))
+    n = meta_env.n_steps
+    # Traces are written meta-step by meta-step into buffers (left at (0, 0), -1, -1
+    # past the episode's end), so the episodes run in a `while_loop` that ends when
+    # the last episode of the batch has ended, not after `steps`: the same outcomes
+    # (an ended episode is frozen either way), and no step spent on finished batches.
+    blank = (jnp.zeros((steps, n, 2), jnp.float32), jnp.full((steps, n), -1, jnp.int32),
+             jnp.full((steps, n), -1, jnp.int32))
+
+    def loop_body(tc):
+      t, carry, traces = tc
+      carry, rec = body(carry, keys[t])
+      if keep_traces:
+        traces = tuple(buf.at[t].set(jnp.asarray(r, buf.dtype).reshape(buf.shape[1:]))
+                       for buf, r in zip(traces, rec))
+      return t + 1, carry, traces
+
+    _, carry, traces = jax.lax.while_loop(lambda tc: (tc[0] < steps) & (tc[1][1] == 0),
+                                          loop_body, (0, carry0, blank if keep_traces else ()))
+    traces = tuple(x.reshape((steps * n,) + x.shape[2:]) for x in (traces or blank))
     final, _, ret, length, coll, succ = carry
     # Nothing moves after done: the final state is where the episode ended, and its
     # `active` the policy of its last meta-step.
