@@ -707,13 +707,12 @@ def test_low_level_run_directories_resolve_from_anywhere(tmp_path, monkeypatch):
 
 
 def test_shipped_meta_policy_loads_and_starts_with_pi1():
-  """The shipped H200 meta-policy (package data) loads from any working directory with
+  """The shipped meta-policy (package data) loads from any working directory with
   the shipped pi1 and pi2 its meta_env.json names, and at the course's start (a brick
-  corridor, where pi2 alone crashes within ~10 steps: -190.5 in every GPU table) it
-  picks pi1."""
+  corridor, where pi2 alone crashes within ~10 steps) it picks pi1."""
   from pathlib import Path
   from mjxnav.app import demo
-  meta_dir = Path(demo.shipped_policies()[0]).parent / 'meta_n2'
+  meta_dir = Path(demo.shipped_policies()[0]).parent / 'meta'
   spec = evaluation.read_meta_spec(str(meta_dir))
   low = [evaluation.resolve_run_dir(d) for d in spec.low]
   assert [Path(d).resolve() for d in low] == [Path(d).resolve() for d in demo.shipped_policies()]

@@ -1,6 +1,6 @@
 """`mjxnav demo` / `make demo`: the paper's finding on a small course, on a CPU.
 
-1. Draws the short compound course with two camera views (`course.png`).
+1. Draws the short compound course (`course.png`).
 2. Loads the shipped policies, trained on a GPU by `mjxnav reproduce --preset gpu`
    (docs/RESULTS.md): pi1 (brick), pi2 (dark) and the meta-policy that sequences them,
    none of them trained on this course.
@@ -40,7 +40,7 @@ EPISODES = 40
 # a fast one. Parallel Q-learning with a smaller network than the GPU's (the same
 # layout: 3 conv + 2 dense), from random starts on the demo course.
 META_CONFIG = dqn.DQNConfig(
-    algorithm='pqn', discount_mode='smdp', total_steps=4096, num_envs=32, rollout_steps=4,
+    algorithm='pqn', discount_mode='smdp', total_steps=2048, num_envs=32, rollout_steps=4,
     epochs=2, minibatches=4, iterations_per_chunk=8, learning_rate=5e-4, max_grad_norm=10.0,
     reward_scale=0.01, epsilon_decay_steps=2048, epsilon_end=0.05, eval_every=1024,
     eval_episodes=16, conv_features=(16, 32, 32), hidden=128, keep_checkpoints=1)
@@ -76,7 +76,9 @@ def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
   times = {}
 
   t0 = time.perf_counter()
-  print(render_course(ENV, {}, str(out / 'course.png'), views=2, with_mujoco=False))
+  # The map alone (no camera views: they would cost a compilation; the episode GIF
+  # shows the camera).
+  print(render_course(ENV, {}, str(out / 'course.png'), views=0))
   times['course map'] = time.perf_counter() - t0
 
   low, n_steps = _shipped()
