@@ -13,8 +13,8 @@ requires the finished run to be bit-identical to an uninterrupted one (every met
 line but wall-clock fields, the best checkpoint's record, every array of the last
 checkpoint: params, optimizer, replay, env states, key).
 
-CI runs MJXNAV_ENV_TRIALS (default 3: the Turtlebot with DQN, the hexapod with PQN,
-the Turtlebot meta-env with DQN) trials; the soak of docs/RELIABILITY.md runs 54 (9
+CI runs MJXNAV_ENV_TRIALS (default 2: the Turtlebot with its camera and DQN, the
+hexapod's meta-env with PQN) trials; the soak of docs/RELIABILITY.md runs 54 (9
 per env and learner). MJXNAV_TRIALS_REPORT=PATH writes the tallies as JSON.
 """
 
@@ -34,7 +34,7 @@ from mjxnav import cli
 ORDER = ['turtlebot-dqn', 'hexapod-meta-pqn', 'turtlebot-meta-dqn', 'turtlebot-pqn',
          'hexapod-meta-dqn', 'turtlebot-meta-pqn']
 SETUPS = {s.name: s for s in rc.REAL_SETUPS}
-TRIALS = int(os.environ.get('MJXNAV_ENV_TRIALS', '3'))
+TRIALS = int(os.environ.get('MJXNAV_ENV_TRIALS', '2'))
 
 
 @pytest.fixture(scope='module')
