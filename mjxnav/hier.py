@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from mjxnav.config import Validated, field
-from mjxnav.envs.base import NavEnv, State
+from mjxnav.envs.base import NavEnv, State, observation_spec
 from mjxnav.errors import ConfigError
 
 PolicyState = Any
@@ -135,7 +135,7 @@ class MetaEnv(NavEnv):
   def _check_obs(self):
     """Each policy must accept the env's observation (shape errors say which)."""
     key = jax.random.PRNGKey(0)
-    obs = jax.eval_shape(self.env.reset, key).obs
+    obs = observation_spec(self.env)
     for p in self.policies:
       try:
         jax.eval_shape(lambda o, p=p: p.act(p.init(key), o, key), obs)

@@ -38,6 +38,7 @@ from mjxnav import config as config_lib
 from mjxnav import distributed
 from mjxnav.dqn.config import DQNConfig
 from mjxnav.dqn.network import make_network
+from mjxnav.envs.base import observation_spec
 from mjxnav.errors import CheckpointError, ConfigError
 
 FORMAT_VERSION = 1
@@ -413,8 +414,8 @@ def load_policy(path: str | os.PathLike, which: str = 'best') -> tuple[Any, dict
 def check_compatible(meta: dict, env) -> None:
   """Raises CheckpointError unless `env` has the obs shape/dtype and num_actions of
   the checkpoint `meta`."""
-  spec = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
-  have = (tuple(spec.obs.shape), str(np.dtype(spec.obs.dtype)),
+  obs = observation_spec(env)
+  have = (tuple(obs.shape), str(np.dtype(obs.dtype)),
           int(getattr(env, 'num_actions', -1)))
   want = (tuple(meta['obs_shape']), str(meta['obs_dtype']), int(meta['num_actions']))
   if have != want:

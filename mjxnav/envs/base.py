@@ -212,6 +212,21 @@ class MjxEnv(NavEnv):
     return data
 
 
+def observation_spec(env) -> jax.ShapeDtypeStruct:
+  """The abstract observation of `env.reset` (shape and dtype), traced once per env
+  object: tracing a camera env's reset takes about a second, and loading, checking and
+  wrapping policies ask for it many times. Kept in the object's own `__dict__`, so a
+  wrapper (whose attribute lookups fall through to the env it wraps) traces its own."""
+  spec = vars(env).get('_observation_spec') if hasattr(env, '__dict__') else None
+  if spec is None:
+    spec = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
+    try:
+      object.__setattr__(env, '_observation_spec', spec)
+    except (AttributeError, TypeError):  # an object without a __dict__: traced each time
+      pass
+  return spec
+
+
 def stack_info(**values) -> dict[str, jax.Array]:
   """The standard info dict with dtypes fixed (so reset and step trace alike)."""
   out = {}

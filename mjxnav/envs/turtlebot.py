@@ -301,7 +301,7 @@ class TurtlebotEnv(base.MjxEnv):
   # ------------------------------------------------------------------ brax API
   @property
   def observation_size(self):
-    return jax.eval_shape(self.reset, jax.random.PRNGKey(0)).obs.shape
+    return base.observation_spec(self).shape
 
   @property
   def action_size(self) -> int:

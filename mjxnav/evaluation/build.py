@@ -14,6 +14,7 @@ from typing import Mapping, Sequence
 import jax
 
 from mjxnav import baselines, dqn, envs
+from mjxnav.envs.base import observation_spec
 from mjxnav.errors import CheckpointError, ConfigError
 from mjxnav.evaluation.rows import LEARNED, SINGLE, keep_policies
 from mjxnav.hier import LowLevelPolicy, MetaEnv, MetaSpec, greedy_selector
@@ -72,7 +73,7 @@ def rebuild_meta_env(meta: MetaEnv, env_kwargs: Mapping, **meta_options) -> Meta
   out = build_meta_env(new, loaded=dict(zip(spec.low, meta.policies)), **meta_options)
 
   def seen(m):  # num_actions None: continuous (the hexapod's joint targets)
-    obs = jax.eval_shape(m.env.reset, jax.random.PRNGKey(0)).obs
+    obs = observation_spec(m.env)
     return obs.shape, obs.dtype, m.env.num_actions
 
   # The meta-policy reads these observations too: checked whatever the low-level kind.
