@@ -44,9 +44,9 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
   a batch, which fills a GPU where E alone does not; a layout's episodes then depend on
   G (a batch of another size rounds `mjx.step` apart), never on the other layouts.
 
-  The episodes run in a `while_loop` that ends when the last episode of the batch has
-  ended, not after `max_meta_steps`; the traces (of the first `keep_traces` episodes)
-  are written step by step.
+  A selector's episodes run as one batch in a `while_loop` (vmapped inside its body)
+  that ends when the last of them has ended, not after `max_meta_steps`; the traces
+  (of the first `keep_traces` episodes) are written step by step.
   """
   if num_episodes < 1:
     raise ConfigError(f'num_episodes must be >= 1, got {num_episodes}')
@@ -65,64 +65,68 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
     # compile time stays that of one).
     return jax.lax.switch(which, branches, obs, info, key)
 
-  def episode(which, key, layout=None):
+  def episodes(which, keys, layout=None):
     if layout is None:
-      return layout_episode(which, key)
+      return batch_episodes(which, keys)
     with meta_env.env.use_layout(layout):
-      return layout_episode(which, key)
+      return batch_episodes(which, keys)
 
-  def layout_episode(which, key):
-    k_reset, k_run = jax.random.split(key)
-    state = meta_env.reset(k_reset)
-    keys = jax.random.split(k_run, steps)
+  def one_step(which, carry, k):
+    """One meta-step of one episode; an ended episode stays as it ended."""
+    state, done, ret, length, coll, succ = carry
+    k_sel, k_step = jax.random.split(k)
+    a = select(which, state.obs, state.info, k_sel)
+    state = state.replace(info={**state.info, 'rng': k_step})
+    nxt = meta_env.step(state, a)
+    alive = 1.0 - done
+    state2 = jax.tree.map(lambda n, o: jnp.where(done > 0, o, n), nxt, state)
+    ret = ret + alive * nxt.reward
+    length = length + alive * nxt.info['duration']
+    coll = jnp.maximum(coll, alive * nxt.info['collision'])
+    succ = jnp.maximum(succ, alive * nxt.info['success'])
+    tr = nxt.info['trace']
+    live = tr['alive'] * alive > 0
+    # Past the episode's end the traces read (0, 0), -1, -1.
+    rec = (jnp.where(alive > 0, tr['xy'], 0.0), jnp.where(live, a, -1),
+           jnp.where(alive > 0, tr['region'], -1))
+    carry = (state2, jnp.maximum(done, nxt.done), ret, length, coll, succ)
+    return carry, rec
 
-    def body(carry, k):
-      state, done, ret, length, coll, succ = carry
-      k_sel, k_step = jax.random.split(k)
-      a = select(which, state.obs, state.info, k_sel)
-      state = state.replace(info={**state.info, 'rng': k_step})
-      nxt = meta_env.step(state, a)
-      alive = 1.0 - done
-      state2 = jax.tree.map(lambda n, o: jnp.where(done > 0, o, n), nxt, state)
-      ret = ret + alive * nxt.reward
-      length = length + alive * nxt.info['duration']
-      coll = jnp.maximum(coll, alive * nxt.info['collision'])
-      succ = jnp.maximum(succ, alive * nxt.info['success'])
-      tr = nxt.info['trace']
-      active = jnp.where(tr['alive'] * alive > 0, a, -1)
-      carry = (state2, jnp.maximum(done, nxt.done), ret, length, coll, succ)
-      return carry, (tr['xy'], active, tr['region'])
-
-    zero = jnp.zeros((), jnp.float32)
+  def batch_episodes(which, keys):
+    """The episodes of keys (E, 2) under selector `which`, as one batch: the loop runs
+    over the batch (vmap inside, not around, the `while_loop`: its body is traced
+    once) until the last episode has ended, not for `steps` meta-steps."""
+    num = keys.shape[0]
+    split = jax.vmap(jax.random.split)(keys)
+    state = jax.vmap(meta_env.reset)(split[:, 0])
+    step_keys = jax.vmap(lambda k: jax.random.split(k, steps))(split[:, 1])  # (E, steps, 2)
+    zero = jnp.zeros((num,), jnp.float32)
     carry0 = (state, zero, zero, zero, zero, zero)
     n = meta_env.n_steps
-    # Traces are written meta-step by meta-step into buffers (left at (0, 0), -1, -1
-    # past the episode's end), so the episodes run in a `while_loop` that ends when
-    # the last episode of the batch has ended, not after `steps`: the same outcomes
-    # (an ended episode is frozen either way), and no step spent on finished batches.
-    blank = (jnp.zeros((steps, n, 2), jnp.float32), jnp.full((steps, n), -1, jnp.int32),
-             jnp.full((steps, n), -1, jnp.int32))
+    blank = (jnp.zeros((num, steps, n, 2), jnp.float32),
+             jnp.full((num, steps, n), -1, jnp.int32), jnp.full((num, steps, n), -1, jnp.int32))
+    step = jax.vmap(functools.partial(one_step, which))
 
     def loop_body(tc):
       t, carry, traces = tc
-      carry, rec = body(carry, keys[t])
+      carry, rec = step(carry, step_keys[:, t])
       if keep_traces:
-        traces = tuple(buf.at[t].set(jnp.asarray(r, buf.dtype).reshape(buf.shape[1:]))
+        traces = tuple(buf.at[:, t].set(jnp.asarray(r, buf.dtype).reshape(buf.shape[:1] + buf.shape[2:]))
                        for buf, r in zip(traces, rec))
       return t + 1, carry, traces
 
-    _, carry, traces = jax.lax.while_loop(lambda tc: (tc[0] < steps) & (tc[1][1] == 0),
+    _, carry, traces = jax.lax.while_loop(lambda tc: (tc[0] < steps) & (tc[1][1] == 0).any(),
                                           loop_body, (0, carry0, blank if keep_traces else ()))
-    traces = tuple(x.reshape((steps * n,) + x.shape[2:]) for x in (traces or blank))
+    traces = tuple(x.reshape((num, steps * n) + x.shape[3:]) for x in (traces or blank))
     final, _, ret, length, coll, succ = carry
     # Nothing moves after done: the final state is where the episode ended, and its
     # `active` the policy of its last meta-step.
-    return (ret, succ, length, coll, *_episode_end(final.pipeline_state), final.info['active'],
-            *traces)
+    return (ret, succ, length, coll, *jax.vmap(_episode_end)(final.pipeline_state),
+            final.info['active'], *traces)
 
   combos = [(j,) for j in range(len(names))]
-  run = _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts,
-                          layout_batch)
+  run = _sharded_episodes(episodes, combos, num_episodes, keep_traces, mesh, layouts,
+                          layout_batch, batched=True)
 
   def evaluate(key, layout=None) -> dict[str, EvalResult]:
     if (layout is None) == layouts:
@@ -251,7 +255,7 @@ _PER_EPISODE = 7
 
 
 def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts=False,
-                      layout_batch: int = 1):
+                      layout_batch: int = 1, batched: bool = False):
   """`run(key)` -> per combo a tuple of numpy arrays (the `_PER_EPISODE` outcomes:
   (E, ...); traces: (keep_traces, T, ...)) of `episode(*combo, key_i)` over
   episodes i (`layouts`: `run(key, layout)` of `episode(*combo, key_i, layout)`,
@@ -263,7 +267,9 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts=
   rounds `mjx.step` differently, and physics episodes from one key would part); they
   repeat for the same episode count and device count. `layout_batch` G > 1: the layout
   argument holds G layouts (a leading axis), each played by every episode, and every
-  output gains that leading axis.
+  output gains that leading axis. `batched`: `episode(*combo, keys)` plays the keys
+  (E, 2) of a device as one batch itself (outputs (E, ...)), instead of one key that is
+  vmapped here.
   """
   mesh = mesh if mesh is not None else distributed.make_mesh()
   n_dev = distributed.shard_count(mesh)
@@ -279,7 +285,8 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts=
     # every episode), one episode is compiled for all combos, and each combo's physics
     # batch is its episodes alone.
     def combo_rows(combo):
-      play = lambda lay: jax.vmap(lambda k: episode(*combo, k, *lay))(keys)
+      play = ((lambda lay: episode(*combo, keys, *lay)) if batched else
+              (lambda lay: jax.vmap(lambda k: episode(*combo, k, *lay))(keys)))
       if layout_batch == 1:
         res = play(layout)
         return tuple(res[:_PER_EPISODE]) + tuple(x[:kt] for x in res[_PER_EPISODE:])
