@@ -206,9 +206,11 @@ def write_video(path: str, frames: Sequence[np.ndarray], fps: int = 10) -> str:
   return path
 
 
-def figure_to_array(fig) -> np.ndarray:
-  """Renders a matplotlib figure to uint8 (H, W, 3)."""
+def figure_to_array(fig, close: bool = True) -> np.ndarray:
+  """Renders a matplotlib figure to uint8 (H, W, 3) (and closes it unless `close` is
+  False: a video's frames update one figure)."""
   fig.canvas.draw()
   img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-  pyplot().close(fig)
+  if close:
+    pyplot().close(fig)
   return img

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjxnav import envs, viz
-from mjxnav.evaluation.build import build
+from mjxnav.evaluation.build import build, rebuild_meta_env
 from mjxnav.evaluation.rows import HANDCRAFTED, HANDCRAFTED_AHEAD, HANDCRAFTED_SIGHT, LEARNED, N_FREE
 from mjxnav.renderer import lidar_angles
 
@@ -34,26 +34,37 @@ def write_activation_maps(meta, results, names, path):
   return viz.save_figure(fig, str(path))
 
 
-def _lidar_video_info(env) -> tuple[str, ...]:
-  """Low-level info keys the LIDAR video draws, where the env has them."""
+def _video_info(env) -> tuple[str, ...]:
+  """Low-level info keys the video draws: for a LIDAR env those it has; none for a
+  camera."""
+  if getattr(getattr(env, 'config', None), 'obs', None) != 'lidar':
+    return ()
   spec = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
   return ('xy',) + tuple(k for k in ('yaw', 'obstacle_xy') if k in spec.info)
 
 
 def write_episode_video(env_name, low, n_steps, meta_dir, path, env_kwargs=None, seed=0,
-                        every: int = 2, episodes: int = 1, max_meta_steps: int | None = None):
+                        every: int = 2, episodes: int = 1, max_meta_steps: int | None = None,
+                        built=None):
   """One episode of the learned meta-policy: top-down view with the active policy
   annotated, and beside it the camera image or, for a LIDAR env, the scan (a polar
   plot, and its returns drawn on the map; moving obstacles where they are). MP4 (or
   GIF without ffmpeg). It is the first of the table's `episodes` episodes from `seed`
   (its keys, as `make_evaluator` gives them; alone, not in a batch, its physics
-  may round apart late in the episode), of at most `max_meta_steps` meta-steps."""
-  probe = envs.make(env_name, **dict(env_kwargs or {}))
-  lidar = getattr(getattr(probe, 'config', None), 'obs', None) == 'lidar'
-  trace_info = _lidar_video_info(probe) if lidar else ()
-  del probe
-  meta, selectors, names = build(env_name, low, n_steps, meta_dir, None, env_kwargs,
-                                 trace_obs=True, trace_info=trace_info)
+  may round apart late in the episode), of at most `max_meta_steps` meta-steps.
+  `built`: the table's `build` result (meta-env, selectors, names), whose loaded
+  policies it reuses instead of reading them again."""
+  if built is None:
+    probe = envs.make(env_name, **dict(env_kwargs or {}))
+    trace_info = _video_info(probe)
+    del probe
+    meta, selectors, names = build(env_name, low, n_steps, meta_dir, None, env_kwargs,
+                                   trace_obs=True, trace_info=trace_info)
+  else:
+    table_meta, selectors, names = built
+    meta = rebuild_meta_env(table_meta, {}, trace_obs=True,
+                            trace_info=_video_info(table_meta.env))
+  lidar = bool(meta.trace_info)  # (only a LIDAR video traces info)
   select = selectors[LEARNED]
   steps = int(max_meta_steps or meta.episode_length)
 
@@ -85,28 +96,39 @@ def write_episode_video(env_name, low, n_steps, meta_dir, path, env_kwargs=None,
     return _lidar_video(meta.env, xy, obs, active, info, keep, every, names, path)
   if obs.ndim != 4 or obs.shape[-1] not in (1, 3):
     return None  # not a camera env
-  course = meta.env.course
+  return _camera_video(meta.env.course, xy, obs, active, keep, every, names, path)
+
+
+def _camera_video(course, xy, obs, active, keep, every, names, path):
+  """Frames of a camera episode: one figure, its artists updated frame by frame (the
+  course is drawn once)."""
   plt = viz.pyplot()
+  fig = plt.figure(figsize=(8, 4.5))
+  ax = fig.add_axes([0.0, 0.0, 0.62, 1.0])
+  course.draw(ax, show_centreline=False)
+  ax.axis('off')
+  trails = [ax.scatter(np.empty(0), np.empty(0), s=5, color=viz.POLICY_COLOURS[p], label=name)
+            for p, name in enumerate(names[:2])]
+  robot, = ax.plot([], [], 'o', color='red', ms=7)
+  ax.legend(loc='upper left', fontsize=8)
+  cam = fig.add_axes([0.64, 0.35, 0.35, 0.45])
+  cam.axis('off')
+  rgb = (lambda t: obs[t]) if obs.shape[-1] == 3 else (lambda t: np.repeat(obs[t], 3, -1))
+  image = cam.imshow(rgb(keep[0]), interpolation='nearest')
+  title = cam.set_title('', fontsize=10)
+  step = fig.text(0.64, 0.25, '', fontsize=9)
   frames = []
-  for j, t in enumerate(keep[::every]):
-    fig = plt.figure(figsize=(8, 4.5))
-    ax = fig.add_axes([0.0, 0.0, 0.62, 1.0])
-    course.draw(ax, show_centreline=False)
-    ax.set_xlabel('')
+  for t in keep[::every]:
     upto = keep[keep <= t]
-    for p, name in enumerate(names[:2]):
-      sel = upto[active[upto] == p]
-      ax.scatter(xy[sel, 0], xy[sel, 1], s=5, color=viz.POLICY_COLOURS[p], label=name)
-    ax.plot(*xy[t], 'o', color='red', ms=7)
-    ax.legend(loc='lower right', fontsize=8)
-    cam = fig.add_axes([0.64, 0.35, 0.35, 0.45])
-    img = obs[t] if obs.shape[-1] == 3 else np.repeat(obs[t], 3, -1)
-    cam.imshow(img, interpolation='nearest')
-    cam.axis('off')
-    cam.set_title(f'camera   active: {names[int(active[t])]}', fontsize=10,
-                  color=viz.POLICY_COLOURS[int(active[t])])
-    fig.text(0.64, 0.25, f'step {int(t)}', fontsize=9)
-    frames.append(viz.figure_to_array(fig))
+    for p, trail in enumerate(trails):
+      trail.set_offsets(xy[upto[active[upto] == p]].reshape(-1, 2))
+    robot.set_data([xy[t, 0]], [xy[t, 1]])
+    image.set_data(rgb(t))
+    title.set_text(f'camera   active: {names[int(active[t])]}')
+    title.set_color(viz.POLICY_COLOURS[int(active[t])])
+    step.set_text(f'step {int(t)}')
+    frames.append(viz.figure_to_array(fig, close=False))
+  plt.close(fig)
   return viz.write_video(str(path), frames, fps=15)
 
 

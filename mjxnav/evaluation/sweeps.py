@@ -102,7 +102,8 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   if video and LEARNED in selectors:
     files.append(write_episode_video(env_name, low, n_steps, meta_dir, out / video_name,
                                      env_kwargs=env_kwargs, seed=seed, episodes=episodes,
-                                     max_meta_steps=max_meta_steps))
+                                     max_meta_steps=max_meta_steps,
+                                     built=(meta, selectors, names)))
   record['files'] = [str(f) for f in files if f is not None]  # what was written, in order
   print(header + table)
   return record
