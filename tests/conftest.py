@@ -38,3 +38,15 @@ def reference_run(tmp_path_factory):
   res = rc.cli(['train', *rc.ARGS, '--out', out])
   assert res.returncode == 0, res.stdout + res.stderr
   return out, time.perf_counter() - t0, res.stdout
+
+
+# The slowest files first. `make test` runs two workers that take a file at a time
+# (--dist loadfile) in collection order: a slow file taken last runs alone at the end
+# while the other worker idles.
+SLOW_FIRST = ('test_reproduce.py', 'test_reliability_interrupt_envs.py', 'test_notebook.py',
+              'test_reliability_interrupt.py', 'test_demo.py', 'test_brax_ppo.py')
+
+
+def pytest_collection_modifyitems(items):
+  rank = {name: i for i, name in enumerate(SLOW_FIRST)}
+  items.sort(key=lambda item: rank.get(item.path.name, len(SLOW_FIRST)))  # stable
