@@ -25,7 +25,7 @@ the card's memory bandwidth bounds the frame rate from below (docs/PERFORMANCE.m
 
 --baseline MODULE times the same variants of another Renderer (e.g. the previous
 version of the file) in the same run, prefixed base_. --variants NAME... times only
-those (a short device call).
+those.
 """
 
 from __future__ import annotations
@@ -105,7 +105,7 @@ def main(argv=None):
   p.add_argument('--hlo', default=None, help='write the optimised HLO of `full` here')
   p.add_argument('--no-fused', action='store_true', help='skip the fused-kernel variants')
   p.add_argument('--variants', nargs='+', default=None, metavar='NAME',
-                 help='time only these variants (e.g. full fused: a short device call)')
+                 help='time only these variants (e.g. full fused)')
   p.add_argument('--baseline', default=None, metavar='MODULE',
                  help='also time the variants of the Renderer in MODULE (e.g. an earlier '
                       'version of mjxnav/renderer), prefixed base_, in the same run')
