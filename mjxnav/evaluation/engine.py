@@ -103,21 +103,21 @@ def make_evaluator(meta_env: MetaEnv, selectors: Mapping[str, Selector], num_epi
     zero = jnp.zeros((num,), jnp.float32)
     carry0 = (state, zero, zero, zero, zero, zero)
     n = meta_env.n_steps
-    blank = (jnp.zeros((num, steps, n, 2), jnp.float32),
-             jnp.full((num, steps, n), -1, jnp.int32), jnp.full((num, steps, n), -1, jnp.int32))
+    kt = min(keep_traces, num)  # only the first kt episodes' traces are kept
+    blank = (jnp.zeros((kt, steps, n, 2), jnp.float32),
+             jnp.full((kt, steps, n), -1, jnp.int32), jnp.full((kt, steps, n), -1, jnp.int32))
     step = jax.vmap(functools.partial(one_step, which))
 
     def loop_body(tc):
       t, carry, traces = tc
       carry, rec = step(carry, step_keys[:, t])
-      if keep_traces:
-        traces = tuple(buf.at[:, t].set(jnp.asarray(r, buf.dtype).reshape(buf.shape[:1] + buf.shape[2:]))
-                       for buf, r in zip(traces, rec))
+      traces = tuple(buf.at[:, t].set(jnp.asarray(r[:kt], buf.dtype).reshape(buf.shape[:1] + buf.shape[2:]))
+                     for buf, r in zip(traces, rec))
       return t + 1, carry, traces
 
     _, carry, traces = jax.lax.while_loop(lambda tc: (tc[0] < steps) & (tc[1][1] == 0).any(),
-                                          loop_body, (0, carry0, blank if keep_traces else ()))
-    traces = tuple(x.reshape((num, steps * n) + x.shape[3:]) for x in (traces or blank))
+                                          loop_body, (0, carry0, blank))
+    traces = tuple(x.reshape((kt, steps * n) + x.shape[3:]) for x in traces)
     final, _, ret, length, coll, succ = carry
     # Nothing moves after done: the final state is where the episode ended, and its
     # `active` the policy of its last meta-step.
@@ -268,8 +268,8 @@ def _sharded_episodes(episode, combos, num_episodes, keep_traces, mesh, layouts=
   repeat for the same episode count and device count. `layout_batch` G > 1: the layout
   argument holds G layouts (a leading axis), each played by every episode, and every
   output gains that leading axis. `batched`: `episode(*combo, keys)` plays the keys
-  (E, 2) of a device as one batch itself (outputs (E, ...)), instead of one key that is
-  vmapped here.
+  (E, 2) of a device as one batch itself (outcomes (E, ...), traces of its first
+  episodes), instead of one key that is vmapped here.
   """
   mesh = mesh if mesh is not None else distributed.make_mesh()
   n_dev = distributed.shard_count(mesh)

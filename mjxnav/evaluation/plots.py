@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxnav import envs, viz
+from mjxnav import viz
 from mjxnav.evaluation.build import build, rebuild_meta_env
 from mjxnav.evaluation.rows import HANDCRAFTED, HANDCRAFTED_AHEAD, HANDCRAFTED_SIGHT, LEARNED, N_FREE
 from mjxnav.renderer import lidar_angles
@@ -54,16 +54,10 @@ def write_episode_video(env_name, low, n_steps, meta_dir, path, env_kwargs=None,
   may round apart late in the episode), of at most `max_meta_steps` meta-steps.
   `built`: the table's `build` result (meta-env, selectors, names), whose loaded
   policies it reuses instead of reading them again."""
-  if built is None:
-    probe = envs.make(env_name, **dict(env_kwargs or {}))
-    trace_info = _video_info(probe)
-    del probe
-    meta, selectors, names = build(env_name, low, n_steps, meta_dir, None, env_kwargs,
-                                   trace_obs=True, trace_info=trace_info)
-  else:
-    table_meta, selectors, names = built
-    meta = rebuild_meta_env(table_meta, {}, trace_obs=True,
-                            trace_info=_video_info(table_meta.env))
+  table_meta, selectors, names = built or build(env_name, low, n_steps, meta_dir, None,
+                                                env_kwargs)
+  meta = rebuild_meta_env(table_meta, {}, trace_obs=True,
+                          trace_info=_video_info(table_meta.env))
   lidar = bool(meta.trace_info)  # (only a LIDAR video traces info)
   select = selectors[LEARNED]
   steps = int(max_meta_steps or meta.episode_length)
