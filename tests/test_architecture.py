@@ -17,7 +17,7 @@ LAYERS = {
     'baselines': 4,
     'evaluation': 5,
     'app': 6,
-    'cli': 7, 'cli_reference': 7,
+    'cli': 7, 'cli_reference': 7, '__main__': 7,
 }
 # Imports inside functions, each with the reason docs/ARCHITECTURE.md gives.
 LATE_IMPORTS = {

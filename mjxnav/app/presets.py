@@ -103,7 +103,7 @@ PRESETS = {
         meta=dataclasses.replace(
             LOW_LEVEL['pqn'], num_envs=4096, discount_mode='smdp', iterations_per_chunk=10,
             epsilon_decay_steps=1_000_000, eval_every=2_000_000, eval_episodes=512),
-        low_steps=50_000_000, meta_steps=4_000_000, n_steps=2, stage_minutes=2.2),
+        low_steps=50_000_000, meta_steps=8_000_000, n_steps=2, stage_minutes=2.2),
     # Minutes on 2 CPU cores: the whole pipeline on the short compound course, at 32x24
     # (the tests; it learns little).
     'tiny': Preset(
