@@ -15,7 +15,8 @@ checkpoint: params, optimizer, replay, env states, key).
 
 CI runs MJXNAV_ENV_TRIALS (default 2: the Turtlebot with its camera and DQN, the
 hexapod's meta-env with PQN) trials; the soak of docs/RELIABILITY.md runs 54 (9
-per env and learner). MJXNAV_TRIALS_REPORT=PATH writes the tallies as JSON.
+per env and learner). MJXNAV_TRIALS_REPORT=PATH writes the tallies as JSON after
+every trial.
 """
 
 import collections
@@ -68,6 +69,15 @@ def test_the_setups_are_the_real_envs_with_both_learners():
     assert 'save_replay=true' in s.args and f'checkpoint_every={s.chunk}' in s.args
 
 
+def _report(tally):
+  path = os.environ.get('MJXNAV_TRIALS_REPORT')
+  if path:
+    tmp = f'{path}.tmp'
+    with open(tmp, 'w') as f:
+      json.dump(dict(tally), f, indent=1, sort_keys=True)
+    os.replace(tmp, path)
+
+
 @pytest.mark.slow
 def test_kill_and_resume_trials_on_the_real_envs(reference, tmp_path, capsys):
   rng = np.random.default_rng(20260101)
@@ -99,11 +109,8 @@ def test_kill_and_resume_trials_on_the_real_envs(reference, tmp_path, capsys):
     tally[f'trials_{setup.name}'] += 1
     tally['trials'] += 1
     shutil.rmtree(out)
-  tally['minutes'] = round((time.perf_counter() - t0) / 60, 1)
-  report = os.environ.get('MJXNAV_TRIALS_REPORT')
-  if report:
-    with open(report, 'w') as f:
-      json.dump(dict(tally), f, indent=1, sort_keys=True)
+    tally['minutes'] = round((time.perf_counter() - t0) / 60, 1)
+    _report(tally)  # after every trial: a soak stopped early keeps its counts
   with capsys.disabled():
     print(dict(tally))
   assert tally['trials'] == TRIALS

@@ -63,7 +63,7 @@ def _shipped() -> tuple[list[str], int]:
 
 def train_here(low: list[str], n_steps: int, out_dir: Path, progress: bool = True):
   """The meta-policy trained here over `low` on `ENV` at N = `n_steps`."""
-  spec = MetaSpec(ENV, low=tuple(low), n_steps=n_steps, env_kwargs={'random_start_fraction': 0.5},
+  spec = MetaSpec(ENV, low=tuple(low), n_steps=n_steps, env_kwargs={'random_start_fraction': 1.0},
                   eval_env_kwargs={'random_start_fraction': 0.0})
   return train_meta(MetaRun(spec, str(out_dir), META_CONFIG, resume=True), progress=progress)
 
