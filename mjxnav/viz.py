@@ -161,8 +161,10 @@ CURVE_METRICS = ('eval/success_rate', 'eval/return_mean', 'train/return_mean', '
 
 
 def learning_curves(runs: Sequence[tuple[str, Sequence[dict]]],
-                    metrics: Sequence[str] = CURVE_METRICS, x: str = 'env_steps'):
-  """One panel per metric, one line per run, against `x` (env steps by default).
+                    metrics: Sequence[str] = CURVE_METRICS, x: str = 'env_steps',
+                    x_label: str | None = None):
+  """One panel per metric, one line per run, against `x` (env steps by default;
+  `x_label` names the axis, e.g. 'meta-steps' for a meta-policy's run).
 
   `runs` are (label, metrics.jsonl rows) pairs (`dqn.read_metrics`); a metric a run
   never logged is left out of its panel (eval/* rows exist only where it evaluated).
@@ -180,7 +182,7 @@ def learning_curves(runs: Sequence[tuple[str, Sequence[dict]]],
                 color=POLICY_COLOURS[i] if len(runs) <= len(POLICY_COLOURS) else None,
                 label=label)
     ax.set_title(metric)
-    ax.set_xlabel(x.replace('_', ' '))
+    ax.set_xlabel(x_label or x.replace('_', ' '))
     ax.grid(alpha=0.3)
     if metric.endswith('success_rate'):
       ax.set_ylim(-0.02, 1.02)

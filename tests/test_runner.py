@@ -280,6 +280,9 @@ def test_plot_draws_the_logged_curves_and_names_bad_input(straight, tmp_path):
   (line,) = fig.axes[0].lines
   np.testing.assert_array_equal(line.get_xdata(), [r['env_steps'] for r in rows])
   np.testing.assert_allclose(line.get_ydata(), [r['eval/success_rate'] for r in rows])
+  assert fig.axes[0].get_xlabel() == 'env steps'
+  meta_fig = viz.learning_curves([('a', rows)], ['train/loss'], x_label='meta-steps')
+  assert meta_fig.axes[0].get_xlabel() == 'meta-steps'
   # A line cut by a crash is skipped, not fatal.
   cut = tmp_path / 'cut'
   cut.mkdir()

@@ -88,7 +88,8 @@ def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
   times['training here'] = time.perf_counter() - t0
   rows = dqn.read_metrics(out / 'meta')
   print(viz.save_figure(viz.learning_curves([('trained here', rows)],
-                                            ['eval/success_rate', 'train/return_mean']),
+                                            ['eval/success_rate', 'train/return_mean'],
+                                            x_label='meta-steps'),
                         str(out / 'learning_curve.png')))
   print(f'{TRAINED_HERE}: {res.env_steps:,} meta-steps in {times["training here"]:.0f} s')
 
