@@ -311,7 +311,8 @@ def cmd_demo(args):
 def cmd_reproduce(args):
   from mjxnav.app import reproduce
   reproduce.run(args.out, args.preset, stages=args.stages, time_limit_min=args.time_limit,
-                stage_minutes=args.stage_minutes, log=_log, progress=not args.no_progress)
+                stage_minutes=args.stage_minutes, learner=args.learner, log=_log,
+                progress=not args.no_progress)
 
 
 # ---------------------------------------------------------------- the parser
@@ -515,6 +516,10 @@ def build_parser() -> argparse.ArgumentParser:
   s.add_argument('--stage-minutes', type=number(0.0), metavar='MINUTES',
                  help="each training stage's time budget, in place of the preset's (the gpu "
                       "preset: 2.2); a stage still ends at its step budget")
+  s.add_argument('--learner', choices=('dqn', 'pqn'),
+                 help="every stage's learner in place of the preset's (pqn): dqn is the "
+                      "paper's double dueling DQN at its GPU settings, for the side-by-side "
+                      'comparison (give it its own --out)')
   s.add_argument('--no-progress', action='store_true', help='no progress bars')
   s.add_argument('--out', required=True, type=out_dir, help='output directory')
   s.set_defaults(fn=cmd_reproduce)

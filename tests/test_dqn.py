@@ -175,7 +175,7 @@ def test_linear_epsilon_schedule():
     dict(discount=1.5), dict(discount_mode='bogus'), dict(epsilon_end=2.0),
     dict(target_update_period=0), dict(updates_per_iteration=0),
     dict(conv_features=(8, 8), conv_kernels=(3, 3, 3)), dict(num_seeds=0),
-    dict(episode_length=0), dict(eval_episodes=0), dict(max_grad_norm=-1.0),
+    dict(episode_length=0), dict(eval_episodes=-1), dict(max_grad_norm=-1.0),
     dict(iterations_per_chunk=0), dict(total_steps=1.5), dict(reward_scale=0.0),
     dict(augment_hflip=(0, 0, 1)), dict(augment_hflip=(1, 2)), dict(best_by='reward'),
 ])

@@ -2,6 +2,7 @@
 resumed: finished stages are skipped, the stage in progress continues from its last
 checkpoint, the held-out layouts never reach a training run, and every table is written."""
 
+import dataclasses
 import json
 import signal
 import subprocess
@@ -15,6 +16,8 @@ import reliability_common as rc
 from mjxnav.app import presets
 from mjxnav.app import reproduce
 from mjxnav.app.reproduce import STAGES
+from mjxnav.dqn import runner
+from mjxnav.errors import ConfigError
 
 
 def _reproduce(out, log):
@@ -85,3 +88,21 @@ def test_reproduce_tiny_killed_mid_stage_resumes_and_writes_the_tables(tmp_path)
     for t in tables:
       assert {r['policy'] for r in json.loads(t.read_text())} == {f'{name} alone'}
   assert 'stage times:' in log
+
+
+def test_learner_dqn_trains_every_stage_with_the_papers_dqn(tmp_path):
+  """`reproduce --learner dqn`: the stage's run is the paper's DQN (replay, target network)
+  at the preset's DQN settings, recorded in its checkpoints and in protocol.json; a learner
+  the preset has no settings for is one clear error."""
+  short = dataclasses.replace(presets.PRESETS['tiny'], low_steps=512)
+  done = reproduce.run(str(tmp_path), short, stages=['pi1'], learner='dqn', progress=False,
+                       log=lambda _: None)
+  assert list(done) == ['pi1'] and done['pi1']['env_steps'] >= 512
+  cfg = runner.saved_config(tmp_path / 'pi1')
+  want = presets.with_learner(short, 'dqn').low
+  assert cfg.algorithm == 'dqn' and cfg.replay_size == want.replay_size
+  assert cfg.target_update_period == want.target_update_period
+  assert json.loads((tmp_path / 'protocol.json').read_text())['low_learner'] == 'dqn'
+  assert presets.with_learner(short, 'pqn') is short
+  with pytest.raises(ConfigError, match="no 'dqn' settings"):
+    presets.with_learner(dataclasses.replace(short, name='mine'), 'dqn')

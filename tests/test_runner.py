@@ -154,6 +154,24 @@ def test_resume_guards(straight, tmp_path):
               resume=True, progress=False)
 
 
+def test_no_evaluations_trains_the_same_and_loads_the_last_checkpoint(straight, tmp_path):
+  """eval_episodes=0: no evaluation runs, no best checkpoint; the run's policy is its last
+  checkpoint, the same parameters as the evaluated run's at that step (evaluations use
+  their own keys and do not change training)."""
+  out, res = straight
+  res0 = dqn.train(ENV, cfg(total_steps=3200, eval_episodes=0), tmp_path, progress=False)
+  lines = _lines(tmp_path)
+  assert [r['env_steps'] for r in lines] == [800, 1600, 2400, 3200]
+  assert not any(k.startswith('eval/') for r in lines for k in r)
+  assert res0.best is None and res0.last_eval is None
+  assert not (tmp_path / 'checkpoints' / 'best').exists() or not any(
+      (tmp_path / 'checkpoints' / 'best').iterdir())
+  params, meta = dqn.load_policy(tmp_path)
+  assert meta['checkpoint'].endswith('last/3200')
+  assert _equal_trees(params, res.state.params)
+  assert [_strip(r)['train/loss'] for r in lines] == [r['train/loss'] for r in _lines(out)]
+
+
 def test_load_policy_and_greedy_policy(straight):
   out, res = straight
   params, meta = dqn.load_policy(out)

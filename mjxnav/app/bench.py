@@ -201,7 +201,9 @@ def print_table(rows: Sequence[Row], file=None):
   print(head, file=file)
   for r in rows:
     ratio = f'{r.ratio:.2f}' if r.ratio is not None else ''
-    print(f'{r.section:<9} {r.env:<22} {r.num_envs:>6} {r.value:>14,.0f} {r.unit:<12} '
+    # Rates in whole units; a profile's microseconds per env step to three figures.
+    value = f'{r.value:,.0f}' if abs(r.value) >= 100 else f'{r.value:.3g}'
+    print(f'{r.section:<9} {r.env:<22} {r.num_envs:>6} {value:>14} {r.unit:<12} '
           f'{ratio:>7} {r.compile_s:>7.1f}s  {r.note}', file=file)
 
 
@@ -334,6 +336,16 @@ def run(env_names: Sequence[str], num_envs: Sequence[int], sections: Sequence[st
   configs = train_configs or learner_configs(('dqn', 'pqn'))
   rows: list[Row] = []
   print(f'device: {device_description()}, jax {jax.__version__}')
+
+  def report(new: list[Row]) -> None:
+    if not new:
+      return
+    print_table(new)
+    print(flush=True)
+    rows.extend(new)
+    if json_path:
+      write_json(rows, json_path)
+
   for name in env_names:
     env = envs.make(name, **(env_kwargs or {}))
     for n in num_envs:
@@ -348,12 +360,12 @@ def run(env_names: Sequence[str], num_envs: Sequence[int], sections: Sequence[st
         new += bench_render(env, name, n, with_mjx_ray=n <= 8192)
       if 'meta' in sections:
         new += bench_meta(env, name, n, n_steps)
-      if 'train' in sections:
-        new += bench_train(env, name, n, configs, env_rate=env_rate)
-      if 'profile' in sections:
-        new += bench_profile(env, name, n, configs)
-      print_table(new)
-      rows += new
-      if json_path:
-        write_json(rows, json_path)
+      report(new)
+      # A learner at a time: each is a long compile and run, and a run stopped early
+      # keeps (and has printed) the learners before it.
+      for learner, cfg in configs.items():
+        if 'train' in sections:
+          report(bench_train(env, name, n, {learner: cfg}, env_rate=env_rate))
+        if 'profile' in sections:
+          report(bench_profile(env, name, n, {learner: cfg}))
   return rows

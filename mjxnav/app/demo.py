@@ -6,16 +6,20 @@
    none of them trained on this course.
 3. Trains a meta-policy over the same pi1 and pi2 here, for a fixed budget of
    meta-steps (the same policy on a slow machine as on a fast one, only later), and
-   draws its learning curve (`learning_curve.png`).
+   draws its learning curve (`learning_curve.png`, its training episodes: the table
+   is its evaluation).
 4. Evaluates, in one jitted sweep, the shipped meta-policy, the one trained here, the
    hand-crafted switchers and each policy alone (`table/table.md`, with the shipped
-   meta-policy minus every other row, episode by episode), and writes an episode of
-   the shipped meta-policy with its camera and the policy it runs (`table/episode.gif`).
-Prints each stage's wall time. `check_readme` compares the table with the README's.
+   meta-policy minus every other row, episode by episode).
+Meanwhile a second thread writes an episode of the shipped meta-policy with its camera
+and the policy it runs (`table/episode.gif`): its compilation, one core's work, runs
+beside training's. Prints each stage's wall time. `check_readme` compares the table
+with the README's.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import re
@@ -24,7 +28,7 @@ from pathlib import Path
 
 import jax
 
-from mjxnav import dqn, viz
+from mjxnav import dqn, evaluation, viz
 from mjxnav.app.runs import MetaRun, TableRun, eval_table, train_meta
 from mjxnav.app.tools import render_course
 from mjxnav.errors import ConfigError
@@ -38,12 +42,15 @@ TRAINED_HERE = 'meta-policy (trained here)'
 EPISODES = 40
 # A step budget, not a time limit: the outcome is then the same on a slow machine as on
 # a fast one. Parallel Q-learning with a smaller network than the GPU's (the same
-# layout: 3 conv + 2 dense), from random starts on the demo course.
+# layout: 3 conv + 2 dense), from random starts on the demo course. No evaluations
+# during training (the table evaluates it; its policy is the last checkpoint); a
+# chunk of 256 meta-steps per point of the learning curve.
 META_CONFIG = dqn.DQNConfig(
     algorithm='pqn', discount_mode='smdp', total_steps=2048, num_envs=32, rollout_steps=4,
-    epochs=2, minibatches=4, iterations_per_chunk=8, learning_rate=5e-4, max_grad_norm=10.0,
-    reward_scale=0.01, epsilon_decay_steps=2048, epsilon_end=0.05, eval_every=1024,
-    eval_episodes=16, conv_features=(16, 32, 32), hidden=128, keep_checkpoints=1)
+    epochs=2, minibatches=4, iterations_per_chunk=2, learning_rate=5e-4, max_grad_norm=10.0,
+    reward_scale=0.01, epsilon_decay_steps=2048, epsilon_end=0.05, eval_episodes=0,
+    conv_features=(16, 32, 32), hidden=128, keep_checkpoints=1)
+CURVE_METRICS = ('train/success_rate', 'train/return_mean')
 
 
 def shipped_policies() -> list[str] | None:
@@ -68,6 +75,13 @@ def train_here(low: list[str], n_steps: int, out_dir: Path, progress: bool = Tru
   return train_meta(MetaRun(spec, str(out_dir), META_CONFIG, resume=True), progress=progress)
 
 
+def episode_gif(low: list[str], n_steps: int, path: Path, episodes: int) -> str | None:
+  """The shipped meta-policy's first table episode as a GIF (`evaluation.write_episode_video`)."""
+  kwargs = evaluation.eval_env_kwargs(read_meta_spec(SHIPPED_META), None)
+  return evaluation.write_episode_video(ENV, low, n_steps, str(SHIPPED_META), str(path),
+                                        env_kwargs=kwargs, episodes=episodes)
+
+
 def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
   t_start = time.perf_counter()
   out = Path(out_dir)
@@ -83,25 +97,34 @@ def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
 
   low, n_steps = _shipped()
   print(f'shipped policies: {", ".join(low)}, {SHIPPED_META} (N = {n_steps})')
-  t0 = time.perf_counter()
-  res = train_here(low, n_steps, out / 'meta')
-  times['training here'] = time.perf_counter() - t0
+  episodes = 16 if quick else EPISODES
+  (out / 'table').mkdir(exist_ok=True)
+  with concurrent.futures.ThreadPoolExecutor(max_workers=1) as pool:
+    # XLA compiles on one core and releases the GIL: the GIF's compilation and
+    # playing overlap training's. Nothing else draws until it is done (pyplot is not
+    # thread-safe).
+    gif = None if quick else pool.submit(episode_gif, low, n_steps, out / 'table' / 'episode.gif',
+                                         episodes)
+    t0 = time.perf_counter()
+    res = train_here(low, n_steps, out / 'meta')
+    times['training here'] = time.perf_counter() - t0
+    print(f'{TRAINED_HERE}: {res.env_steps:,} meta-steps in {times["training here"]:.0f} s')
+    gif_path = gif.result() if gif is not None else None
   rows = dqn.read_metrics(out / 'meta')
-  print(viz.save_figure(viz.learning_curves([('trained here', rows)],
-                                            ['eval/success_rate', 'train/return_mean'],
-                                            x_label='meta-steps'),
+  print(viz.save_figure(viz.learning_curves([('trained here: training episodes', rows)],
+                                            CURVE_METRICS, x_label='meta-steps'),
                         str(out / 'learning_curve.png')))
-  print(f'{TRAINED_HERE}: {res.env_steps:,} meta-steps in {times["training here"]:.0f} s')
 
   t0 = time.perf_counter()
   rec = eval_table(TableRun(ENV, str(out / 'table'), meta=str(SHIPPED_META), low=tuple(low),
-                            n_steps=n_steps, episodes=16 if quick else EPISODES,
-                            others={TRAINED_HERE: str(out / 'meta')}, video=not quick,
-                            video_name='episode.gif'))
-  times['table and video'] = time.perf_counter() - t0
+                            n_steps=n_steps, episodes=episodes,
+                            others={TRAINED_HERE: str(out / 'meta')}, video=False))
+  times['table'] = time.perf_counter() - t0
+  if gif_path:
+    rec['files'].append(gif_path)
   wall = time.perf_counter() - t_start
   print('\nstage times: ' + ', '.join(f'{k} {v:.0f} s' for k, v in times.items()) +
-        f'; demo done in {wall:.0f} s')
+        f' (the episode GIF beside training); demo done in {wall:.0f} s')
   print(f'files: {out}/course.png, {out}/learning_curve.png, ' +
         ', '.join(rec['files'][:1] + [f for f in rec['files'] if f.endswith(('.png', '.gif'))]))
   (out / 'timings.json').write_text(json.dumps({**times, 'total': wall}, indent=1))

@@ -95,14 +95,21 @@ class Preset(Validated):
             'meta_learner': self.meta.algorithm}
 
 
+def _gpu_meta(low: DQNConfig) -> DQNConfig:
+  """The meta-level settings of a low-level learner on the GPU: SMDP discounting, fewer
+  envs (a meta-step is N env steps), faster exploration decay, frequent evaluations."""
+  meta = dataclasses.replace(low, discount_mode='smdp', epsilon_decay_steps=1_000_000,
+                             eval_every=2_000_000, eval_episodes=512)
+  if low.algorithm == 'pqn':
+    return dataclasses.replace(meta, num_envs=4096, iterations_per_chunk=10)
+  return dataclasses.replace(meta, burn_in=20_000)
+
+
 PRESETS = {
     'gpu': Preset(
         name='gpu', pi1_env='turtlebot-compound-brick', pi2_env='turtlebot-compound-dark',
         compound_env='turtlebot-compound', elementary_envs=('turtlebot-env1', 'turtlebot-env2'),
-        low=LOW_LEVEL['pqn'],
-        meta=dataclasses.replace(
-            LOW_LEVEL['pqn'], num_envs=4096, discount_mode='smdp', iterations_per_chunk=10,
-            epsilon_decay_steps=1_000_000, eval_every=2_000_000, eval_episodes=512),
+        low=LOW_LEVEL['pqn'], meta=_gpu_meta(LOW_LEVEL['pqn']),
         low_steps=50_000_000, meta_steps=8_000_000, n_steps=2, stage_minutes=2.2),
     # Minutes on 2 CPU cores: the whole pipeline on the short compound course, at 32x24
     # (the tests; it learns little).
@@ -126,3 +133,30 @@ PRESETS = {
         env_kwargs=(('width', 32), ('height', 24)), episodes=8, n_sweep_episodes=4,
         layout_batch=2),
 }
+
+
+# The learner each preset offers beside its default (`with_learner`), for comparisons.
+_TINY_DQN = DQNConfig(algorithm='dqn', num_envs=16, batch_size=32, updates_per_iteration=1,
+                      n_step=3, target_update_period=64, replay_size=4096, burn_in=256,
+                      iterations_per_chunk=32, conv_features=(8, 16, 16), hidden=32,
+                      learning_rate=1e-3, reward_scale=0.01, epsilon_decay_steps=2048,
+                      eval_every=10**6, eval_episodes=8, checkpoint_every=512,
+                      keep_checkpoints=2, save_replay=True)
+_LEARNERS = {
+    'gpu': {'dqn': (LOW_LEVEL['dqn'], _gpu_meta(LOW_LEVEL['dqn']))},
+    'tiny': {'dqn': (_TINY_DQN, dataclasses.replace(
+        _TINY_DQN, discount_mode='smdp', epsilon_decay_steps=512, checkpoint_every=256))},
+}
+
+
+def with_learner(preset: Preset, learner: str) -> Preset:
+  """`preset` with `learner` ('dqn' or 'pqn') training every stage, at that learner's
+  settings for the preset's scale (`LOW_LEVEL` on the GPU)."""
+  if learner == preset.low.algorithm:
+    return preset
+  offered = _LEARNERS.get(preset.name, {})
+  if learner not in offered:
+    raise ConfigError(f'the {preset.name} preset has no {learner!r} settings; it offers '
+                      f'{", ".join(sorted({preset.low.algorithm, *offered}))}')
+  low, meta = offered[learner]
+  return dataclasses.replace(preset, low=low, meta=meta)

@@ -100,15 +100,19 @@ def elementary_envs(preset: presets.Preset, policy: str) -> list[str]:
 
 def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
         time_limit_min: float | None = None, stage_minutes: float | None = None,
-        log: Callable[[str], None] = print, progress: bool = True) -> dict:
+        learner: str | None = None, log: Callable[[str], None] = print,
+        progress: bool = True) -> dict:
   """Runs (or resumes) the reproduction into `out_dir`; returns stages.json's record.
 
   `stages`: only these (default all, in order). `time_limit_min`: stop cleanly (the
   stage in progress saves) once this much wall time has passed; run again to go on.
   `stage_minutes`: each training stage's time budget in place of the preset's (longer
-  training; the step budgets still apply).
+  training; the step budgets still apply). `learner`: 'dqn' or 'pqn' for every stage in
+  place of the preset's (`presets.with_learner`; compare them in separate `out_dir`s).
   """
   preset = presets.PRESETS[preset] if isinstance(preset, str) else preset
+  if learner is not None:
+    preset = presets.with_learner(preset, learner)
   if stage_minutes is not None:
     preset = dataclasses.replace(preset, stage_minutes=stage_minutes)
   stages = list(stages or STAGES)

@@ -83,7 +83,9 @@ class DQNConfig(Validated):
   seed: int = field(0, ge=0)
   num_seeds: int = field(1, ge=1)
   eval_every: int = field(500_000, ge=1)
-  eval_episodes: int = field(256, ge=1)
+  # 0: no evaluations (no best checkpoint: the last one is the run's result), for
+  # runs evaluated elsewhere (the demo's table).
+  eval_episodes: int = field(256, ge=0)
   # What makes an evaluation the best so far (checkpoints/best): 'success' ranks by
   # success rate, then mean return; 'return' by mean return, then success rate.
   best_by: Literal['success', 'return'] = 'success'

@@ -440,8 +440,8 @@ def _loop(run: _Run, env_obj, env_name: str, resume: bool, progress: bool, callb
         # collectives): they agree on the time limit and on stop signals.
         out_of_time = distributed.any_process(
             time_limit_s is not None and time.perf_counter() - started >= time_limit_s)
-        if (env_steps - run.last_eval_step >= cfg.eval_every or env_steps >= cfg.total_steps
-            or out_of_time):
+        if cfg.eval_episodes and (env_steps - run.last_eval_step >= cfg.eval_every
+                                  or env_steps >= cfg.total_steps or out_of_time):
           run.evaluate(ts, env_steps, jax.random.fold_in(eval_key, env_steps // cfg.steps_per_chunk),
                        record)
         run.write(record, env_steps)
