@@ -90,14 +90,21 @@ def test_reproduce_tiny_killed_mid_stage_resumes_and_writes_the_tables(tmp_path)
   assert 'stage times:' in log
 
 
-def test_learner_dqn_trains_every_stage_with_the_papers_dqn(tmp_path):
-  """`reproduce --learner dqn`: the stage's run is the paper's DQN (replay, target network)
-  at the preset's DQN settings, recorded in its checkpoints and in protocol.json; a learner
-  the preset has no settings for is one clear error."""
-  short = dataclasses.replace(presets.PRESETS['tiny'], low_steps=512)
-  done = reproduce.run(str(tmp_path), short, stages=['pi1'], learner='dqn', progress=False,
-                       log=lambda _: None)
-  assert list(done) == ['pi1'] and done['pi1']['env_steps'] >= 512
+def test_learner_dqn_and_stage_minutes_are_what_the_stage_runs_under(tmp_path):
+  """`reproduce --learner dqn --stage-minutes M`: the stage's run is the paper's DQN
+  (replay, target network) at the preset's DQN settings, recorded in its checkpoints, in
+  protocol.json and in stages.json; its time budget M ends it (after its first chunk,
+  saved, long before its step budget) and stages.json says so; a learner the preset has
+  no settings for is one clear error."""
+  tiny = presets.PRESETS['tiny']
+  done = reproduce.run(str(tmp_path), tiny, stages=['pi1'], learner='dqn', stage_minutes=1e-4,
+                       progress=False, log=lambda _: None)
+  dqn_tiny = presets.with_learner(tiny, 'dqn').low
+  assert done['pi1']['env_steps'] == dqn_tiny.steps_per_chunk < tiny.low_steps
+  assert done['pi1']['time_budget_reached'] and done['pi1']['time_budget_min'] == 1e-4
+  assert done['pi1']['learner'] == 'dqn'
+  assert json.loads((tmp_path / 'stages.json').read_text()) == done
+  short = tiny
   cfg = runner.saved_config(tmp_path / 'pi1')
   want = presets.with_learner(short, 'dqn').low
   assert cfg.algorithm == 'dqn' and cfg.replay_size == want.replay_size
