@@ -425,7 +425,8 @@ def build_parser() -> argparse.ArgumentParser:
   s.add_argument('--policies', nargs='+', metavar='NAME',
                  help='only these rows (fewer is faster; each plays the episodes it plays in '
                       'the full table): learned, region, ahead, sight, single, and each '
-                      'low-level policy by name (pi1, pi2, ...)')
+                      'low-level policy by name (pi1, pi2, ... in --low order; a lone '
+                      "--low keeps its run directory's name)")
   s.add_argument('--no-video', action='store_true')
   s.add_argument('--out', required=True, type=out_dir, help='output directory')
   s.set_defaults(fn=cmd_eval_table)

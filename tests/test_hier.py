@@ -779,3 +779,17 @@ def test_eval_table_sweeps_play_sweep_episodes(monkeypatch, tmp_path):
   assert cli.main(base + ['--episodes', '100']) == 0
   assert calls == [('sweep_n', 3), ('sweep_layouts', 3), ('sweep_n', 512), ('sweep_layouts', 512),
                    ('sweep_n', 100), ('sweep_layouts', 100)]
+
+
+def test_policy_names_positional_for_a_meta_policy_own_for_one_alone():
+  """pi1, pi2 name the meta-policy's choices in order; a policy played alone keeps its run
+  directory's name (a lone --low runs/x/pi2 is 'pi2 alone', not 'pi1 alone'); the
+  robot's own policies and given names are kept."""
+  policy_names = evaluation.policy_names
+  env = mjxnav.make('hexapod-terrain')
+  assert policy_names(None, ['runs/a', 'runs/b']) == ['pi1', 'pi2']
+  assert policy_names(None, ['runs/x/pi2/']) == ['pi2']
+  assert policy_names(None, ['runs/a'], single='runs/s') == ['a', 'compound']
+  assert policy_names(None, ['runs/a', 'runs/b'], names=['u', 'v']) == ['u', 'v']
+  assert policy_names(env, ['fast', 'runs/b']) == ['fast', 'pi2']
+  assert policy_names(env, ['high']) == ['high']

@@ -115,9 +115,16 @@ def policy_names(env, low: Sequence[str], single: str | None = None,
                  names: Sequence[str] | None = None) -> list[str]:
   """The names `build` gives the low-level policies (for maps, legends and the rows
   'NAME alone'): `names` where given; else the robot's named policies keep theirs and
-  the others are pi1, pi2...; the single compound policy is 'compound'."""
+  the others are pi1, pi2... (the meta-policy's choices, in order), but a policy played
+  alone (one in `low`) keeps its run directory's name; the single compound policy is
+  'compound'."""
   named = baselines.named_policies(env)
-  own = list(names) if names else [s if s in named else f'pi{i + 1}' for i, s in enumerate(low)]
+  if names:
+    own = list(names)
+  elif len(low) == 1 and low[0] not in named:
+    own = [Path(low[0]).name or 'pi1']
+  else:
+    own = [s if s in named else f'pi{i + 1}' for i, s in enumerate(low)]
   return own + (['compound'] if single else [])
 
 
