@@ -77,7 +77,7 @@ CASES = [
     ('eval-zero-episodes', 'eval --env probe-obs-action --policy {run} --episodes 0',
      r"argument --episodes: must be an integer >= 1, got '0'"),
     ('table-unknown-policy', 'eval-table --env probe-obs-action --low {run} --out {new} --policies learned',
-     r'unknown policies learned; this table has: pi1$'),
+     r'unknown policies learned; this table has: reference\d+$'),  # a lone --low: its run's name
     ('table-sweep-no-policy', 'eval-table --env probe-obs-action --low {run} --out {new} --sweep-n 2 --policies pi1',
      r'the N sweep runs only learned, region, sight; --policies names none of them'),
     ('table-zero-episodes', 'eval-table --env probe-obs-action --low {run} --out {new} --episodes 0',
