@@ -104,12 +104,10 @@ def test_learner_dqn_and_stage_minutes_are_what_the_stage_runs_under(tmp_path):
   assert done['pi1']['time_budget_reached'] and done['pi1']['time_budget_min'] == 1e-4
   assert done['pi1']['learner'] == 'dqn'
   assert json.loads((tmp_path / 'stages.json').read_text()) == done
-  short = tiny
   cfg = runner.saved_config(tmp_path / 'pi1')
-  want = presets.with_learner(short, 'dqn').low
-  assert cfg.algorithm == 'dqn' and cfg.replay_size == want.replay_size
-  assert cfg.target_update_period == want.target_update_period
+  assert cfg.algorithm == 'dqn' and cfg.replay_size == dqn_tiny.replay_size
+  assert cfg.target_update_period == dqn_tiny.target_update_period
   assert json.loads((tmp_path / 'protocol.json').read_text())['low_learner'] == 'dqn'
-  assert presets.with_learner(short, 'pqn') is short
+  assert presets.with_learner(tiny, 'pqn') is tiny
   with pytest.raises(ConfigError, match="no 'dqn' settings"):
-    presets.with_learner(dataclasses.replace(short, name='mine'), 'dqn')
+    presets.with_learner(dataclasses.replace(tiny, name='mine'), 'dqn')

@@ -169,7 +169,7 @@ def test_no_evaluations_trains_the_same_and_loads_the_last_checkpoint(straight, 
   params, meta = dqn.load_policy(tmp_path)
   assert meta['checkpoint'].endswith('last/3200')
   assert _equal_trees(params, res.state.params)
-  assert [_strip(r)['train/loss'] for r in lines] == [r['train/loss'] for r in _lines(out)]
+  assert [r['train/loss'] for r in lines] == [r['train/loss'] for r in _lines(out)]
 
 
 def test_load_policy_and_greedy_policy(straight):

@@ -149,8 +149,8 @@ def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
       res = (train_meta(meta_run(preset, out, limit), progress=progress, log=log)
              if stage == 'meta' else
              train_low(low_run(preset, stage, out, limit), progress=progress, log=log))
-      learner = (preset.meta if stage == 'meta' else preset.low).algorithm
-      info = {'env_steps': res.env_steps, 'best': res.best, 'learner': learner,
+      algorithm = (preset.meta if stage == 'meta' else preset.low).algorithm
+      info = {'env_steps': res.env_steps, 'best': res.best, 'learner': algorithm,
               'time_budget_min': limit, 'time_budget_reached': res.interrupted}
       if res.interrupted and not own:
         log(f'{stage}: stopped at {res.env_steps:,} steps; run again to go on')
