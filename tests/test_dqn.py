@@ -160,6 +160,23 @@ def test_huber_and_gradient_clipping():
   assert not np.allclose(ours, run(optax.adam(0.1), grads))
 
 
+def test_linear_learning_rate_decay_reaches_zero_at_the_runs_last_update():
+  # PQN: 4 iterations of 8 envs x 2 steps, 1 epoch x 2 minibatches: 8 updates. Adam's
+  # update for a constant gradient is the rate itself (m_hat / sqrt(v_hat) = 1).
+  cfg = dqn.DQNConfig(algorithm='pqn', num_envs=8, rollout_steps=2, epochs=1, minibatches=2,
+                      total_steps=64, learning_rate=0.1, adam_eps=1e-12, lr_decay='linear')
+  assert cfg.total_updates == 8
+  opt, params = dqn.make_optimizer(cfg), {'w': jnp.zeros(())}
+  state, steps = opt.init(params), []
+  for _ in range(9):
+    u, state = opt.update({'w': jnp.float32(0.5)}, state, params)
+    steps.append(-float(u['w']))
+  np.testing.assert_allclose(steps, [0.1 * (1 - k / 8) for k in range(8)] + [0.0], atol=1e-6)
+  # DQN counts K updates per env step of every env once the replay holds burn_in.
+  d = dqn.DQNConfig(total_steps=10_000, burn_in=2_000, num_envs=100, updates_per_iteration=4)
+  assert d.total_updates == 80 * 4
+
+
 def test_linear_epsilon_schedule():
   cfg = dqn.DQNConfig(epsilon_start=1.0, epsilon_end=0.1, epsilon_decay_steps=1000)
   _allclose([dqn.linear_epsilon(cfg, jnp.float32(s)) for s in (0, 500, 1000, 5000)],

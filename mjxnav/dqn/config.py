@@ -56,6 +56,10 @@ class DQNConfig(Validated):
   minibatches: int = field(4, ge=1)       # gradient steps per pass
   # Learning.
   learning_rate: float = field(2.5e-4, gt=0.0)
+  # 'linear': the rate falls linearly to 0 over `total_updates` (PQN's schedule; it
+  # settles the policy late in a run). Its length is fixed when training starts: a run
+  # resumed with another total_steps decays over the new length from where it is.
+  lr_decay: Literal['none', 'linear'] = 'none'
   adam_eps: float = field(1e-8, gt=0.0)
   max_grad_norm: float = field(1.0, gt=0.0)
   huber_delta: float = field(1.0, gt=0.0)
@@ -165,6 +169,16 @@ class DQNConfig(Validated):
     """Env steps (summed over envs) of one iteration: a step of every env (DQN) or a
     rollout of every env (PQN)."""
     return self.num_envs * (self.rollout_steps if self.algorithm == 'pqn' else 1)
+
+  @property
+  def total_updates(self) -> int:
+    """Gradient steps of a whole run (per seed): PQN's epochs x minibatches per rollout;
+    DQN's K per env step of every env after the burn-in."""
+    iterations = -(-self.total_steps // self.steps_per_iteration)
+    if self.algorithm == 'pqn':
+      return max(1, iterations * self.epochs * self.minibatches)
+    learning = -(-max(self.total_steps - self.burn_in, 0) // self.num_envs)
+    return max(1, learning * self.updates_per_iteration)
 
   @property
   def steps_per_chunk(self) -> int:

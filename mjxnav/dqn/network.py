@@ -90,9 +90,13 @@ def make_network(config: DQNConfig, num_actions: int, obs_ndim: int) -> QNetwork
 
 
 def make_optimizer(config: DQNConfig) -> optax.GradientTransformation:
-  """Global-norm gradient clipping, then Adam."""
+  """Global-norm gradient clipping, then Adam at a constant rate or one decaying
+  linearly to 0 over the run's `total_updates` (`lr_decay`)."""
+  rate = config.learning_rate
+  if config.lr_decay == 'linear':
+    rate = optax.linear_schedule(rate, 0.0, config.total_updates)
   return optax.chain(optax.clip_by_global_norm(config.max_grad_norm),
-                     optax.adam(config.learning_rate, eps=config.adam_eps))
+                     optax.adam(rate, eps=config.adam_eps))
 
 
 def linear_epsilon(config: DQNConfig, env_steps: jax.Array) -> jax.Array:
