@@ -108,13 +108,13 @@ def test_signal_finishes_the_chunk_saves_and_resume_continues(tmp_path):
   before = signal.getsignal(signal.SIGINT)
   res = dqn.train(ENV, cfg(total_steps=2400, checkpoint_every=100000), tmp_path,
                   progress=False, callback=interrupt)
-  assert res.interrupted and res.env_steps == 800
+  assert res.interrupted and res.signalled and res.env_steps == 800
   assert signal.getsignal(signal.SIGINT) is before  # handler restored
   params, meta = dqn.load_policy(tmp_path, which='last')
   assert meta['env_steps'] == 800
   assert _equal_trees(params, res.state.params)
   res2 = dqn.train(ENV, out_dir=tmp_path, resume=True, progress=False)
-  assert res2.env_steps == 2400 and not res2.interrupted
+  assert res2.env_steps == 2400 and not res2.interrupted and not res2.signalled
   assert [r['env_steps'] for r in _lines(tmp_path)] == [800, 1600, 2400]
 
 

@@ -143,8 +143,9 @@ class TrainResult:
   updates: int
   last_eval: dict | None
   best: dict | None
-  interrupted: bool
+  interrupted: bool  # stopped before total_steps: by a signal or by the time limit
   restored_step: int = 0  # env steps of the checkpoint resumed from (0: a new run)
+  signalled: bool = False  # stopped by SIGINT/SIGTERM (not by the time limit)
 
 
 class _StopFlag:
@@ -422,7 +423,7 @@ def _loop(run: _Run, env_obj, env_name: str, resume: bool, progress: bool, callb
              unit_scale=True, disable=not (progress and run.primary), dynamic_ncols=True)
   eval_key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 0x5EED)
   env_steps = last_ckpt_step = restored_step
-  interrupted = False
+  interrupted = signalled = False
   started = time.perf_counter()
   try:
     with _StopFlag() as flag:
@@ -449,7 +450,8 @@ def _loop(run: _Run, env_obj, env_name: str, resume: bool, progress: bool, callb
         bar.set_postfix(_postfix(record, run.last_eval), refresh=False)
         if callback is not None:
           callback(record, ts)
-        if distributed.any_process(flag.stop) or out_of_time:
+        signalled = distributed.any_process(flag.stop)
+        if signalled or out_of_time:
           interrupted = True
           break
         if env_steps - last_ckpt_step >= cfg.checkpoint_every:
@@ -461,4 +463,4 @@ def _loop(run: _Run, env_obj, env_name: str, resume: bool, progress: bool, callb
   return TrainResult(out_dir=run.out, trainer=trainer, state=ts, env_steps=env_steps,
                      updates=int(np.asarray(ts.updates).reshape(-1)[0]),
                      last_eval=run.last_eval, best=run.best, interrupted=interrupted,
-                     restored_step=restored_step)
+                     restored_step=restored_step, signalled=signalled)
