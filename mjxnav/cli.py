@@ -286,7 +286,7 @@ def cmd_bench(args):
     raise ConfigError(f'unknown bench section(s) {", ".join(bad)}; known: {", ".join(bench.SECTIONS)}')
   for name in args.env:
     bench.check_env(name, args.sections, parse_env_overrides(args.env_set))
-  configs = bench.learner_configs(args.learners, args.set)
+  configs = bench.learner_configs(args.learners, args.set, args.variant)
   rows = bench.run(args.env, args.num_envs, args.sections, args.json, configs, args.n_steps,
                    env_kwargs=parse_env_overrides(args.env_set))
   print()
@@ -311,7 +311,8 @@ def cmd_demo(args):
 def cmd_reproduce(args):
   from mjxnav.app import reproduce
   reproduce.run(args.out, args.preset, stages=args.stages, time_limit_min=args.time_limit,
-                stage_minutes=args.stage_minutes, learner=args.learner, log=_log,
+                stage_minutes=args.stage_minutes, learner=args.learner,
+                low_overrides=args.set, meta_overrides=args.meta_set, log=_log,
                 progress=not args.no_progress)
 
 
@@ -476,6 +477,10 @@ def build_parser() -> argparse.ArgumentParser:
   s.add_argument('--n-steps', type=POSITIVE, default=10, help='N of the meta-step section')
   s.add_argument('--set', metavar='KEY=VALUE', action='append', default=[],
                  help='DQNConfig overrides of the train section (every learner)')
+  s.add_argument('--variant', nargs='+', action='append', default=[],
+                 metavar=('NAME', 'KEY=VALUE'),
+                 help='one more train row, NAME: the first learner with these settings '
+                      '(after --set); repeatable, every row timed against the same env step')
   s.add_argument('--json', type=out_file('json'), help='write the rows as JSON here')
   _env_options(s)
   s.set_defaults(fn=cmd_bench)
@@ -521,6 +526,11 @@ def build_parser() -> argparse.ArgumentParser:
                  help="every stage's learner in place of the preset's (pqn): dqn is the "
                       "paper's double dueling DQN at its GPU settings, for the side-by-side "
                       'comparison (give it its own --out)')
+  s.add_argument('--set', metavar='KEY=VALUE', action='append', default=[],
+                 help='a learner setting of pi1, pi2 and the single policy (DQNConfig '
+                      'field), e.g. --set compute_dtype=bfloat16; repeatable')
+  s.add_argument('--meta-set', metavar='KEY=VALUE', action='append', default=[],
+                 help="a learner setting of the meta-policy; repeatable")
   s.add_argument('--no-progress', action='store_true', help='no progress bars')
   s.add_argument('--out', required=True, type=out_dir, help='output directory')
   s.set_defaults(fn=cmd_reproduce)

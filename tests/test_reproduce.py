@@ -111,3 +111,47 @@ def test_learner_dqn_and_stage_minutes_are_what_the_stage_runs_under(tmp_path):
   assert presets.with_learner(tiny, 'pqn') is tiny
   with pytest.raises(ConfigError, match="no 'dqn' settings"):
     presets.with_learner(dataclasses.replace(tiny, name='mine'), 'dqn')
+
+
+def test_learner_overrides_reach_the_stage_run_and_stages_json(tmp_path):
+  """`reproduce --set K=V`: pi1 trains at the preset's settings with K=V (its saved
+  config), stages.json records the overrides; an unknown key is one clear error before
+  anything trains."""
+  tiny = presets.PRESETS['tiny']
+  with pytest.raises(ConfigError, match="unknown DQNConfig key 'hiden'"):
+    reproduce.run(str(tmp_path / 'bad'), tiny, stages=['pi1'], low_overrides=['hiden=16'],
+                  progress=False, log=lambda _: None)
+  assert not (tmp_path / 'bad' / 'pi1').exists()
+  sets = ['hidden=24', 'compute_dtype=bfloat16']
+  done = reproduce.run(str(tmp_path), tiny, stages=['pi1'], stage_minutes=1e-4,
+                       low_overrides=sets, meta_overrides=['hidden=8'], progress=False,
+                       log=lambda _: None)
+  cfg = runner.saved_config(tmp_path / 'pi1')
+  assert (cfg.hidden, cfg.compute_dtype) == (24, 'bfloat16')
+  assert cfg.conv_features == tiny.low.conv_features and cfg.algorithm == 'pqn'
+  assert done['pi1']['overrides'] == sets
+
+
+def test_a_signal_stops_a_stage_with_its_own_time_budget_unfinished(tmp_path):
+  """SIGINT mid-stage, under a time budget not yet reached: the stage saves and the run
+  stops as interrupted, and stages.json does not record it as finished (the same
+  command resumes it)."""
+  import os
+  import threading
+
+  metrics = tmp_path / 'pi1' / 'metrics.jsonl'
+
+  def interrupt_after_the_first_chunk():
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline and not (metrics.exists() and metrics.read_text()):
+      time.sleep(0.05)
+    os.kill(os.getpid(), signal.SIGINT)
+
+  threading.Thread(target=interrupt_after_the_first_chunk, daemon=True).start()
+  lines = []
+  with pytest.raises(KeyboardInterrupt):
+    reproduce.run(str(tmp_path), presets.PRESETS['tiny'], stages=['pi1'], stage_minutes=30,
+                  progress=False, log=lines.append)
+  assert not (tmp_path / 'stages.json').exists()
+  assert any('stopped at' in line and 'run again' in line for line in lines)
+  assert rc.finished_steps(tmp_path / 'pi1' / 'checkpoints' / 'last')

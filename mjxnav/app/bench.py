@@ -38,6 +38,7 @@ from mjxnav._mjx import mjx
 from mjxnav.app import presets
 from mjxnav.app.tools import check_env as _check_env
 from mjxnav.baselines import named_policies
+from mjxnav.errors import ConfigError
 from mjxnav.renderer import pallas as renderer_pallas
 
 SECTIONS = ('physics', 'env', 'render', 'meta', 'train', 'profile')
@@ -52,11 +53,23 @@ def check_env(name: str, sections: Sequence[str], env_kwargs: dict | None = None
   _check_env(name, env_kwargs, needs)
 
 
-def learner_configs(learners: Sequence[str], overrides: Sequence[str] = ()) -> dict[str, dqn.DQNConfig]:
+def learner_configs(learners: Sequence[str], overrides: Sequence[str] = (),
+                    variants: Sequence[Sequence[str]] = ()) -> dict[str, dqn.DQNConfig]:
   """The train and profile sections' config of each learner: the GPU reproduction's
-  low-level settings (`presets.LOW_LEVEL`) with `key=value` overrides (the CLI's --set)."""
-  return {name: config_lib.apply_overrides(presets.LOW_LEVEL[name], list(overrides))
-          for name in learners}
+  low-level settings (`presets.LOW_LEVEL`) with `key=value` overrides (the CLI's --set).
+
+  `variants`: each `(name, 'key=value', ...)` adds a row `<first learner>+<name>`, the
+  first learner's settings with these overrides too (the CLI's --variant): several
+  settings timed in one process, against one env step.
+  """
+  configs = {name: config_lib.apply_overrides(presets.LOW_LEVEL[name], list(overrides))
+             for name in learners}
+  for name, *changes in variants:
+    if not changes:
+      raise ConfigError(f'variant {name!r} changes nothing: give it KEY=VALUE settings')
+    base = learners[0]
+    configs[f'{base}+{name}'] = config_lib.apply_overrides(configs[base], changes)
+  return configs
 
 
 @dataclasses.dataclass

@@ -27,13 +27,14 @@ import dataclasses
 import json
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import jax
 
 from mjxnav import evaluation
 from mjxnav.app import presets
 from mjxnav.app.runs import LowRun, MetaRun, TableRun, eval_table, train_low, train_meta
+from mjxnav.config import apply_overrides
 from mjxnav.errors import ConfigError
 from mjxnav.hier import MetaSpec
 
@@ -100,7 +101,8 @@ def elementary_envs(preset: presets.Preset, policy: str) -> list[str]:
 
 def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
         time_limit_min: float | None = None, stage_minutes: float | None = None,
-        learner: str | None = None, log: Callable[[str], None] = print,
+        learner: str | None = None, low_overrides: Sequence[str] = (),
+        meta_overrides: Sequence[str] = (), log: Callable[[str], None] = print,
         progress: bool = True) -> dict:
   """Runs (or resumes) the reproduction into `out_dir`; returns stages.json's record.
 
@@ -109,12 +111,17 @@ def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
   `stage_minutes`: each training stage's time budget in place of the preset's (longer
   training; the step budgets still apply). `learner`: 'dqn' or 'pqn' for every stage in
   place of the preset's (`presets.with_learner`; compare them in separate `out_dir`s).
+  `low_overrides` / `meta_overrides`: `key=value` changes to the learner settings of
+  pi1, pi2 and the single policy / of the meta-policy (`config.apply_overrides`). A
+  stage resumed with other settings than it began with raises (`dqn.train`).
   """
   preset = presets.PRESETS[preset] if isinstance(preset, str) else preset
   if learner is not None:
     preset = presets.with_learner(preset, learner)
   if stage_minutes is not None:
     preset = dataclasses.replace(preset, stage_minutes=stage_minutes)
+  preset = dataclasses.replace(preset, low=apply_overrides(preset.low, low_overrides),
+                               meta=apply_overrides(preset.meta, meta_overrides))
   stages = list(stages or STAGES)
   bad = [s for s in stages if s not in STAGES]
   if bad:
@@ -150,8 +157,13 @@ def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
              if stage == 'meta' else
              train_low(low_run(preset, stage, out, limit), progress=progress, log=log))
       algorithm = (preset.meta if stage == 'meta' else preset.low).algorithm
+      overrides = meta_overrides if stage == 'meta' else low_overrides
       info = {'env_steps': res.env_steps, 'best': res.best, 'learner': algorithm,
+              'overrides': list(overrides),
               'time_budget_min': limit, 'time_budget_reached': res.interrupted}
+      if res.signalled:  # not finished, whatever its budget: the same command goes on
+        log(f'{stage}: stopped at {res.env_steps:,} steps; run again to go on')
+        raise KeyboardInterrupt
       if res.interrupted and not own:
         log(f'{stage}: stopped at {res.env_steps:,} steps; run again to go on')
         return record.done
