@@ -692,6 +692,24 @@ def test_eval_table_run_again_reads_its_episodes_back(monkeypatch, tmp_path, cap
   assert evaluated == [3, 4, 4, 3]
 
 
+def test_a_table_read_back_names_its_rows_as_they_are_named_now(monkeypatch, tmp_path):
+  """The cache's key holds the policies, not the row names: episodes written when a
+  lone policy's row was named 'pi1 alone' read back under the name it has now."""
+  env = RegionProbe()
+  meta = hier.MetaEnv(env, [hier.ConstantPolicy(0, 'pi1')], 3)
+  named = {'names': ['pi1']}
+  monkeypatch.setattr(evaluation.sweeps, 'build', lambda *a, **k: (
+      meta, {f'{named["names"][0]} alone': baselines.constant_selector(0)}, named['names']))
+  kw = dict(n_steps=3, episodes=3, table_episodes=2, video=False)
+  first = evaluation.eval_table('probe', ['runs/x/brick'], None, str(tmp_path), **kw)
+  assert list(first['results']) == ['pi1 alone']
+  named['names'] = ['brick']
+  again = evaluation.eval_table('probe', ['runs/x/brick'], None, str(tmp_path), **kw)
+  assert 'read_back_from' in again and list(again['results']) == ['brick alone']
+  assert again['results']['brick alone'] == first['results']['pi1 alone']
+  assert '| brick alone |' in (tmp_path / 'table.md').read_text()
+
+
 def test_low_level_run_directories_resolve_from_anywhere(tmp_path, monkeypatch):
   """meta_env.json stores low-level run directories as given to train-meta, relative
   to the repo root for the shipped pi1 and pi2; from another working directory they

@@ -5,6 +5,7 @@ was evaluated before with the same policies and settings (`cache`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -69,6 +70,8 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   t0 = time.perf_counter()
   results, cached = read_back_or_evaluate('the table', cache, key, lambda: make_evaluator(
       meta, selectors, episodes, max_meta_steps=max_meta_steps)(jax.random.PRNGKey(seed)))
+  if cached:
+    results = _named_as_now(results, names[:len(low)])
   wall = time.perf_counter() - t0
   table = format_table(results, first=table_episodes)
   header = (f'{env_name}, N = {n_steps}, {episodes} episodes per policy '
@@ -206,11 +209,13 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
       results = evaluators[pad].evaluate_layouts(jax.random.PRNGKey(seed), arrays)
       ahead.update(zip(group[1:], results[1:]))
       return results[0]
-    res, _ = read_back_or_evaluate(f'layout {cs}', cache_of(cs), key, evaluate)
-    by_layout.append(res)
+    res, cached = read_back_or_evaluate(f'layout {cs}', cache_of(cs), key, evaluate)
     # Read back, the layout's maps need its course but no policy (seconds each to load).
     env = built['env'] if built else _course_env(env_name, kwargs)
     row_names = policy_names(env, low, single, names)
+    if cached:
+      res = _named_as_now(res, row_names[:len(low)])
+    by_layout.append(res)
     course = env.course
     reached = reached_blocks(res, course) if hasattr(course, 'region_spans') else {}
     paired = paired_against(res, LEARNED)
@@ -227,6 +232,17 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
     pooled = _write_layouts(out, rows, by_layout, course_seeds[:len(by_layout)],
                             env_name, episodes)
   return {'rows': rows, 'paired_pooled': pooled}
+
+
+def _named_as_now(results: dict, low_names: Sequence[str]) -> dict:
+  """Read-back results with each 'NAME alone' row named as `build` names it now
+  (`policy_names`), in order: the cache's key holds the policies, not the names
+  they were given, and the naming of a lone policy has changed before."""
+  alone = [k for k in results if k.endswith(' alone')]
+  if len(alone) != len(low_names):  # a --policies subset: the names keep theirs
+    return results
+  now = dict(zip(alone, (f'{n} alone' for n in low_names)))
+  return {now.get(k, k): dataclasses.replace(r, name=now.get(k, k)) for k, r in results.items()}
 
 
 def _course_env(env_name: str, env_kwargs: dict):
