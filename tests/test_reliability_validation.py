@@ -159,7 +159,7 @@ def _subcommands():
 # Flags (and positionals) whose value is free text, checked where it is used.
 TEXT = {'env', 'low', 'policy', 'meta', 'single', 'labels', 'metrics', 'sections', 'mjcf',
         'runs', 'policies', 'check'}
-KEY_VALUE = {'set', 'env_set', 'eval_env_set'}  # KEY=VALUE: checked by the config classes
+KEY_VALUE = {'set', 'env_set', 'eval_env_set', 'meta_set', 'variant'}  # KEY=VALUE: checked by the config classes
 
 
 def _flags():
