@@ -313,3 +313,57 @@ def test_threat_info_and_handcrafted_switcher(tiny):
   assert names == ['drive', 'yield'] and meta.share_state
   assert list(selectors) == [evaluation.HANDCRAFTED, 'drive alone', 'yield alone']
   assert 'threat_distance' in jax.eval_shape(meta.reset, jax.random.PRNGKey(0)).info
+
+
+def test_a_layout_pool_plays_each_episode_on_its_layout_and_obstacles():
+  """`layout_pool` on the dynamic env: each layout brings its own obstacles (their
+  cells come from its path). The layout run as data plays, to the bit, the episode an
+  env built for it plays (LIDAR scans, rewards, ends, the boxes' positions, the
+  switcher's threat distance); an episode of the pool plays the one of the layout it
+  drew, its rewards and ends to the bit, its floats to rounding (each env's obstacles
+  are a batched operand there: 5e-7 m apart, 3e-6 m in a range)."""
+  opts = dict(random_start_fraction=0.5)
+  pool = mjxnav.make('turtlebot-dynamic', layout_pool=(3, 7), **opts).unwrapped
+  assert isinstance(pool, dynamic.DynamicPoolEnv) and pool.pool == (3, 7)
+  built = [mjxnav.make('turtlebot-dynamic', course_seed=s, layout_pad=pool.config.layout_pad,
+                       **opts).unwrapped for s in pool.pool]
+  assert not np.array_equal(built[0].obstacles.centre, built[1].obstacles.centre)
+  # Random starts: the first 8 cells (floor(0.5 x 14) + 1) without an obstacle.
+  for env in built:
+    cells = [int(np.argmin(np.linalg.norm(env.course.centres - xy, axis=-1)))
+             for xy in np.asarray(env._start_xy)]
+    want = [k for k in range(14) if k not in set(env.obstacles.cell.tolist())][:8]
+    assert cells == want
+  actions = jnp.array([0] * 30 + [1] * 5 + [0] * 15, jnp.int32)
+
+  def episode(env, key):
+    def body(s, a):
+      s = env.step(s, a)
+      return s, (s.obs, s.reward, s.done, s.info['obstacle_xy'], s.info['threat_distance'])
+    return jax.lax.scan(body, env.reset(key), actions)[1]
+
+  keys = jax.random.split(jax.random.PRNGKey(2), 6)
+  got, drawn = jax.jit(jax.vmap(lambda k: (episode(pool, k), pool.reset(k).info['layout'])))(keys)
+  drawn = np.asarray(drawn)
+  assert set(drawn.tolist()) == {0, 1}
+  rest = jax.vmap(lambda k: jax.random.split(k)[1])(keys)  # the pool's episode key
+
+  def as_data(key, arrays):
+    with built[0].use_layout(arrays):
+      return episode(built[0], key)
+  play_as_data = jax.jit(jax.vmap(as_data, in_axes=(0, None)))
+  for i, env in enumerate(built):
+    want = jax.jit(jax.vmap(lambda k, env=env: episode(env, k)))(rest)
+    data = play_as_data(rest, built[0].layout_arrays_of(pool.pool[i]))
+    for a, b, c in zip(got, want, data):
+      np.testing.assert_array_equal(np.asarray(c), np.asarray(b))
+      np.testing.assert_allclose(np.asarray(a)[drawn == i], np.asarray(b)[drawn == i],
+                                 rtol=0, atol=1e-5)
+    for a, b in zip(got[1:3], want[1:3]):  # rewards, ends
+      np.testing.assert_array_equal(np.asarray(a)[drawn == i], np.asarray(b)[drawn == i])
+  # The boxes stand where each layout put them: at the drawn layout's cells.
+  xy0 = np.asarray(got[3])[:, 0]
+  for j, i in enumerate(drawn):
+    across = built[i].obstacles.across
+    np.testing.assert_allclose(np.abs(np.sum((xy0[j] - built[i].obstacles.centre) *
+                                             across[:, ::-1], -1)), 0, atol=1e-5)

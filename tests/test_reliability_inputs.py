@@ -128,8 +128,10 @@ CASES = [
      r'ask a wheel for 9.09 rad/s, over its actuator limit of 8.0 rad/s'),
     ('turn-rate-zero', 'train --env turtlebot-tiny --out {new} --env-set turn_rate=0',
      r'TurtlebotConfig\.turn_rate must be a number > 0, got 0$'),
-    ('dynamic-layout-pool', 'train --env turtlebot-dynamic-tiny --out {new} --env-set layout_pool=0,1',
-     r'layout_pool is not available on the dynamic-obstacle envs'),
+    ('dynamic-pool-no-room', 'train --env turtlebot-dynamic-tiny --out {new} --env-set '
+     'layout_pool=0,1 --env-set n_moving=3',
+     r"course 'tiny-dynamic' \(seed 0\) has room for 1 obstacles at straight cells two apart, "
+     r'not 3; lower n_moving/n_static or use another layout$'),
     # Malformed values.
     ('steps-not-int', 'train --env probe-constant --out {new} --steps abc',
      r"argument --steps: must be an integer >= 1, got 'abc' \(see `mjxnav train --help`\)"),

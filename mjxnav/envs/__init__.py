@@ -103,10 +103,10 @@ register('turtlebot-tiny-compound-dark', 'mjxnav.envs.turtlebot:make_turtlebot',
          course='tiny-compound-dark', layouts_as_data=True)
 register('turtlebot-dynamic', 'mjxnav.envs.dynamic:make_dynamic',
          'Turtlebot, LIDAR, wide corridor with static boxes and boxes sliding across it',
-         course='dynamic')
+         course='dynamic', layouts_as_data=True)
 register('turtlebot-dynamic-tiny', 'mjxnav.envs.dynamic:make_dynamic',
          'Turtlebot, LIDAR, a short straight wide corridor, one sliding box (tests, CPU)',
-         course='tiny-dynamic', n_moving=1, n_static=0)
+         course='tiny-dynamic', n_moving=1, n_static=0, layouts_as_data=True)
 register('hexapod-terrain', 'mjxnav.envs.hexapod:make_hexapod',
          'Hexapod with CPG gaits: flat ground, a tall obstacle, flat ground, goal',
          course='terrain')

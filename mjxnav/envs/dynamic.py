@@ -25,6 +25,13 @@ an episode is deterministic for a given key. After step j (j = `info['step_count
 the boxes stand at p(j * dt): `step` sets `mocap_pos` before the physics substeps, so
 the kinematics of the step (what the LIDAR sees, `geom_xpos`) have them there.
 
+Layouts: the obstacles' cells come from the layout's path (`ObstacleLayout.build`), so
+each course seed has its own. They are part of the layout's data (`_scene_layout`): an
+env built with `layout_pad` runs other layouts with their obstacles in one compilation
+(`use_layout`, as the plain Turtlebot does; an evaluation sweep over held-out layouts),
+and `layout_pool` (`DynamicPoolEnv`) draws a layout and its obstacles per episode, to
+train across them.
+
 Collision, as for the Turtlebot: the exact minimum range of an ideal scan, i.e. the
 distance from the LIDAR site to the nearest wall OR obstacle footprint, below
 `collision_distance` ends the episode with `collision_penalty` (-200). Walls and
@@ -57,6 +64,7 @@ else drive.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Literal
 
 import jax
@@ -100,9 +108,6 @@ class DynamicConfig(turtlebot.TurtlebotConfig):
 
   def _check(self) -> None:
     super()._check()
-    if self.layout_pool:
-      raise ConfigError('layout_pool is not available on the dynamic-obstacle envs (their '
-                        'obstacles are placed from the layout); use course_seed')
     spec = arena.COURSES[self.course]
     free = spec.cell_size / 2 - spec.wall_thickness / 2  # centreline to wall surface
     h = self.obstacle_size / 2
@@ -121,9 +126,15 @@ class DynamicConfig(turtlebot.TurtlebotConfig):
                         f'{self.course!r}, got {self.static_offset}')
 
 
+@functools.partial(jax.tree_util.register_dataclass,
+                   data_fields=['cell', 'centre', 'across', 'offset', 'amplitude', 'moving',
+                                'arc'],
+                   meta_fields=['half', 'height'])
 @dataclasses.dataclass(frozen=True)
 class ObstacleLayout:
-  """Where the obstacles are (static numpy, fixed per course and config).
+  """Where the obstacles are on one layout: numpy as built (fixed per layout and
+  config), a pytree whose arrays have the same shapes on every layout of a course, so
+  that a layout's obstacles can be data (traced, inside `use_layout` or a layout pool).
 
   Attributes (K obstacles, moving ones first along the path order of their cells):
     cell: int (K,) path index of each obstacle's cell; centre: float (K, 2) its centre;
@@ -145,7 +156,7 @@ class ObstacleLayout:
 
   @property
   def count(self) -> int:
-    return len(self.cell)
+    return int(np.shape(self.cell)[0])
 
   @classmethod
   def build(cls, course: arena.Course, c: DynamicConfig) -> 'ObstacleLayout':
@@ -162,9 +173,9 @@ class ObstacleLayout:
       if not spaced or k - spaced[-1] >= 2:
         spaced.append(k)
     if want > len(spaced):
-      raise ConfigError(f'course {c.course!r} (seed {c.course_seed}) has room for '
+      raise ConfigError(f'course {c.course!r} (seed {course.seed}) has room for '
                         f'{len(spaced)} obstacles at straight cells two apart, not {want}; '
-                        'lower n_moving/n_static or pick another course_seed')
+                        'lower n_moving/n_static or use another layout')
     cells = [spaced[int(i)] for i in np.round(np.linspace(0, len(spaced) - 1, want))] \
         if want else []
     cells = sorted(cells)
@@ -260,49 +271,63 @@ class DynamicEnv(turtlebot.TurtlebotEnv):
     yaw             float32 () robot heading (rad), for plots
   """
   meta_info_keys = ('threat_distance',)  # the hand-crafted switcher's input
-  layouts_as_data = False  # the obstacles' cells come from the layout
 
   def __init__(self, config: DynamicConfig = DynamicConfig()):
     super().__init__(config)
 
+  @property
+  def obstacles(self) -> ObstacleLayout:
+    """The obstacles of the layout the env runs on (traced inside `use_layout` and
+    a pool's steps; numpy outside)."""
+    return self.scene
+
+  def _placed(self) -> ObstacleLayout:
+    """The obstacles for traced code, behind an optimization barrier: an env built
+    for a layout then computes with them as one running the layout as data does
+    (folded in as constants they round otherwise, 1e-7 m apart after a step)."""
+    return jax.lax.optimization_barrier(jax.tree.map(jnp.asarray, self.scene))
+
   # ------------------------------------------------------------------ scene
-  def _build_model(self, course: arena.Course) -> mujoco.MjModel:
-    self.obstacles = ObstacleLayout.build(course, self.config)
+  def _scene_layout(self, course: arena.Course) -> ObstacleLayout:
+    return ObstacleLayout.build(course, self.config)
+
+  def _build_model(self, course: arena.Course, scene: ObstacleLayout) -> mujoco.MjModel:
     spec = mujoco.MjSpec.from_file(turtlebot.MODEL_PATH)
     spec.modelname = f'turtlebot_{course.spec.name}_{course.seed}_dynamic'
     spec.visual.headlight.ambient = [0.3, 0.3, 0.3]
     spec.visual.headlight.diffuse = [0.4, 0.4, 0.4]
     course.add_to_spec(spec)
-    self.obstacles.add_to_spec(spec)
+    scene.add_to_spec(spec)
     m = spec.compile()
-    ids = [int(m.body_mocapid[m.body(f'obstacle{k}').id]) for k in range(self.obstacles.count)]
-    assert ids == list(range(self.obstacles.count)), ids  # mocap index = obstacle index
+    ids = [int(m.body_mocapid[m.body(f'obstacle{k}').id]) for k in range(scene.count)]
+    assert ids == list(range(scene.count)), ids  # mocap index = obstacle index
     return m
 
-  def _start_cells(self, n_start):
-    # Never start on an obstacle's cell (a box could stand or sweep there).
-    cells = [k for k in range(n_start) if k not in set(self.obstacles.cell.tolist())]
-    return cells or [0]
+  def _start_cells(self, course, n_start, scene: ObstacleLayout):
+    # Never on an obstacle's cell (a box could stand or sweep there): the first n_start
+    # cells without one, as many on every layout (obstacles are never in the last two).
+    taken = set(np.asarray(scene.cell).tolist())
+    return [k for k in range(course.n - 2) if k not in taken][:n_start]
 
   def _scene_reset(self, rng):
-    n = self.obstacles.count
+    n = self.scene.count
     c = self.config
     k_speed, k_phase = jax.random.split(jax.random.fold_in(rng, _OBSTACLE_STREAM))
-    moving = jnp.asarray(self.obstacles.moving)
+    moving = jnp.asarray(self._placed().moving)
     speed = jnp.where(moving, jax.random.uniform(k_speed, (n,), minval=c.speed_min,
                                                  maxval=c.speed_max), 0.0)
     phase = jnp.where(moving, jax.random.uniform(k_phase, (n,)), 0.0)
     extra = {'obstacle_speed': speed.astype(jnp.float32),
              'obstacle_phase': phase.astype(jnp.float32),
              'step_count': jnp.zeros((), jnp.int32)}
-    return self.obstacles.positions(0.0, speed, phase), extra
+    return self._placed().positions(0.0, speed, phase), extra
 
   def obstacle_positions(self, t, speed, phase) -> jax.Array:
     """Obstacle centres float32 (K, 3) at time `t` s (see the module docstring)."""
-    return self.obstacles.positions(t, speed, phase)
+    return self._placed().positions(t, speed, phase)
 
   def _obstacle_info(self, data: mjx.Data, info: dict) -> dict:
-    L, c = self.obstacles, self.config
+    L, c = self._placed(), self.config
     obstacle_xy = data.mocap_pos[:, :2].astype(jnp.float32)
     site = data.site_xpos[self._site, :2].astype(jnp.float32)
     dist = L.distances(site, obstacle_xy)
@@ -317,7 +342,9 @@ class DynamicEnv(turtlebot.TurtlebotEnv):
     # Not yet entered: the robot is short of the strip the box sweeps (by the collision
     # distance); once in it, waiting is the worst choice, so the switcher drives on.
     s_robot = info['progress'] * self.course.length
-    ahead = jnp.asarray(L.arc - L.half, jnp.float32) - c.collision_distance > s_robot
+    # In float32 whether the layout is numpy or data (the same episodes either way).
+    ahead = (jnp.asarray(L.arc, jnp.float32) - jnp.float32(L.half)
+             - c.collision_distance > s_robot)
     threat = jnp.asarray(L.moving) & ahead & (in_line | closing)
     nearest = jnp.min(jnp.where(threat, dist, NO_OBSTACLE), initial=NO_OBSTACLE)
     return {'obstacle_xy': obstacle_xy, 'threat_distance': nearest.astype(jnp.float32),
@@ -325,9 +352,9 @@ class DynamicEnv(turtlebot.TurtlebotEnv):
 
   def _min_range(self, data: mjx.Data) -> jax.Array:
     walls = super()._min_range(data)
-    if not self.obstacles.count:
+    if not self.scene.count:
       return walls
-    d = self.obstacles.distances(data.site_xpos[self._site, :2], data.mocap_pos[:, :2])
+    d = self._placed().distances(data.site_xpos[self._site, :2], data.mocap_pos[:, :2])
     return jnp.minimum(walls, jnp.min(d))
 
   # ------------------------------------------------------------------ brax API
@@ -340,7 +367,7 @@ class DynamicEnv(turtlebot.TurtlebotEnv):
   def step(self, state: base.State, action: jax.Array) -> base.State:
     steps = state.info['step_count'] + 1
     t = steps.astype(jnp.float32) * jnp.float32(self.dt)
-    mocap = self.obstacles.positions(t, state.info['obstacle_speed'],
+    mocap = self._placed().positions(t, state.info['obstacle_speed'],
                                      state.info['obstacle_phase'])
     data = state.pipeline_state
     data = data.replace(mocap_pos=mocap.astype(data.mocap_pos.dtype))
@@ -356,6 +383,13 @@ class DynamicEnv(turtlebot.TurtlebotEnv):
     self.obstacles.draw(ax, None if info is None else np.asarray(info['obstacle_xy']))
 
 
+class DynamicPoolEnv(turtlebot.LayoutPool, DynamicEnv):
+  """The dynamic-obstacle env on a pool of layouts, each with its own obstacles
+  (`turtlebot.LayoutPool`; `info['layout']`), e.g. to train across layouts."""
+
+
 def make_dynamic(**overrides) -> DynamicEnv:
-  """Builds a dynamic-obstacle env; keyword arguments override `DynamicConfig` fields."""
-  return DynamicEnv(config_lib.build(DynamicConfig, overrides, 'turtlebot-dynamic'))
+  """Builds a dynamic-obstacle env; keyword arguments override `DynamicConfig` fields
+  (with a `layout_pool`, a `DynamicPoolEnv`)."""
+  config = config_lib.build(DynamicConfig, overrides, 'turtlebot-dynamic')
+  return DynamicPoolEnv(config) if config.layout_pool else DynamicEnv(config)

@@ -195,7 +195,8 @@ class TurtlebotEnv(base.MjxEnv):
     self.config = config
     self.course = arena.make_course(config.course, config.course_seed,
                                     tuple(config.layout_pad) or None)
-    mj_model = self._build_model(self.course)
+    self.scene = self._scene_layout(self.course)
+    mj_model = self._build_model(self.course, self.scene)
     super().__init__(mj_model, config.n_substeps)
     c = config
     self.episode_length = c.episode_length or EPISODE_LENGTHS[c.course]
@@ -208,7 +209,7 @@ class TurtlebotEnv(base.MjxEnv):
     self._site = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_SITE, 'lidar')
     self._base_body = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, 'base')
     self._renderer = self._make_renderer(mj_model)
-    self._start_xy, self._start_yaw = self._start_poses(self.course)
+    self._start_xy, self._start_yaw = self._start_poses(self.course, self.scene)
     self._qpos0, self._quat0 = _settled_pose(mj_model)
 
   def _make_renderer(self, mj_model: mujoco.MjModel):
@@ -220,11 +221,11 @@ class TurtlebotEnv(base.MjxEnv):
     return Renderer.build(mj_model, 'front', 8, 6, method=c.render_method,
                           exclude_bodies=('base',))
 
-  def _start_poses(self, course: arena.Course) -> tuple[jax.Array, jax.Array]:
+  def _start_poses(self, course: arena.Course, scene) -> tuple[jax.Array, jax.Array]:
     """Start positions (S, 2) and headings (S,) of the cells a reset may start in."""
     c = self.config
     n_start = max(1, int(np.floor(c.random_start_fraction * (course.n - 2))) + 1)
-    poses = [course.start_pose(k) for k in self._start_cells(n_start)]
+    poses = [course.start_pose(k) for k in self._start_cells(course, n_start, scene)]
     return (jnp.asarray(np.array([p[0] for p in poses]), jnp.float32),
             jnp.asarray(np.array([p[1] for p in poses]), jnp.float32))
 
@@ -239,7 +240,7 @@ class TurtlebotEnv(base.MjxEnv):
   def _layout_arrays(self) -> dict[str, Any]:
     return {'course': dict(self.course.arrays), 'geom_pos': self.mjx_model.geom_pos,
             'renderer': self._renderer, 'start_xy': self._start_xy,
-            'start_yaw': self._start_yaw}
+            'start_yaw': self._start_yaw, 'scene': self.scene}
 
   def layout_arrays_of(self, course_seed: int) -> dict[str, Any]:
     """`layout_arrays()` of layout `course_seed` of this env's course at its pad, as an
@@ -251,12 +252,13 @@ class TurtlebotEnv(base.MjxEnv):
   def _other_layout(self, course_seed: int) -> dict[str, Any]:
     c = self.config
     course = arena.make_course(c.course, course_seed, tuple(c.layout_pad))
-    mj_model = self._build_model(course)
-    start_xy, start_yaw = self._start_poses(course)
+    scene = self._scene_layout(course)
+    mj_model = self._build_model(course, scene)
+    start_xy, start_yaw = self._start_poses(course, scene)
     return {'course': dict(course.arrays),
             'geom_pos': jnp.asarray(mj_model.geom_pos, self.mjx_model.geom_pos.dtype),
             'renderer': self._make_renderer(mj_model), 'start_xy': start_xy,
-            'start_yaw': start_yaw}
+            'start_yaw': start_yaw, 'scene': scene}
 
   @contextlib.contextmanager
   def use_layout(self, arrays: dict[str, Any]):
@@ -275,24 +277,26 @@ class TurtlebotEnv(base.MjxEnv):
         jnp.shape(a) != jnp.shape(b) for a, b in zip(jax.tree.leaves(arrays), jax.tree.leaves(own)))):
       raise ConfigError('use_layout needs the layout_arrays() of an env of the same course, '
                         'config and layout_pad (shapes or renderer configuration differ)')
-    saved = (self.course.arrays, self.mjx_model, self._renderer, self._start_xy, self._start_yaw)
+    saved = (self.course.arrays, self.mjx_model, self._renderer, self._start_xy,
+             self._start_yaw, self.scene)
     self.course.arrays = arrays['course']
     self.mjx_model = self.mjx_model.replace(geom_pos=arrays['geom_pos'])
     self._renderer = arrays['renderer']
     self._start_xy, self._start_yaw = arrays['start_xy'], arrays['start_yaw']
+    self.scene = arrays['scene']
     try:
       yield self
     finally:
       (self.course.arrays, self.mjx_model, self._renderer, self._start_xy,
-       self._start_yaw) = saved
+       self._start_yaw, self.scene) = saved
 
   def _check_layouts_as_data(self):
     if not self.config.layout_pad:
       raise ConfigError('layouts as data need an env built with layout_pad (e.g. '
                         'arena.common_padding(course, seeds).as_tuple())')
     if not self.layouts_as_data:
-      raise ConfigError(f'{type(self).__name__} adds scene objects placed from the layout; '
-                        'only the plain Turtlebot runs layouts as data')
+      raise ConfigError(f'{type(self).__name__} is a pool of layouts already; build the '
+                        'env without layout_pool to run layouts as data')
 
   def meta_step_distance(self, n_steps: int) -> float:
     """How far N steps of driving forward go (metres): 5 cm a step by default."""
@@ -397,12 +401,23 @@ class TurtlebotEnv(base.MjxEnv):
   # ------------------------------------------------------- hooks for subclasses
   # The plain Turtlebot has a static scene; `mjxnav.envs.dynamic` adds obstacles
   # through these methods (its step sets `mocap_pos` before calling this step).
-  def _build_model(self, course: arena.Course) -> mujoco.MjModel:
-    """The MuJoCo model of robot and course."""
+  def _scene_layout(self, course: arena.Course) -> Any:
+    """What the scene adds to a layout of the course, as a pytree of arrays of the
+    same shapes on every layout (`self.scene`; swapped with the layout by
+    `use_layout` and the layout pool): None here, the obstacles' placement in
+    `mjxnav.envs.dynamic`."""
+    del course
+    return None
+
+  def _build_model(self, course: arena.Course, scene: Any) -> mujoco.MjModel:
+    """The MuJoCo model of robot and course (and `scene`, `_scene_layout`'s)."""
+    del scene
     return build_model(course)
 
-  def _start_cells(self, n_start: int) -> list[int]:
-    """Cells a random start may begin in (the first `n_start` of the path)."""
+  def _start_cells(self, course: arena.Course, n_start: int, scene: Any) -> list[int]:
+    """The `n_start` cells a random start may begin in (the first of the path): as
+    many on every layout of the course, so that a pool's start tables stack."""
+    del course, scene
     return list(range(n_start))
 
   def _scene_reset(self, rng: jax.Array) -> tuple[jax.Array | None, dict]:
@@ -436,25 +451,27 @@ class TurtlebotEnv(base.MjxEnv):
 
 
 
-class LayoutPoolEnv(TurtlebotEnv):
-  """The Turtlebot on a pool of layouts of its course (`config.layout_pool`): each
+class LayoutPool:
+  """A Turtlebot env (this mixin's next base) on a pool of layouts of its course
+  (`config.layout_pool`): each
   `reset` draws one uniformly (from a split of its key; `info['layout']`, int32 index
   into the pool) and the episode's steps run on it. Every layout is built at one pad
   (`arena.padding_for` of the pool, unless `layout_pad` is given) and the pool's tables
-  are stacked, so one compiled step serves them all. Training wrappers restart each env
-  from its first reset, so in training an env slot keeps its layout; spread the pool
-  over many envs.
+  are stacked, so one compiled step serves them all. In training an env slot restarts
+  from its latest reset: a learner with `DQNConfig.fresh_starts` draws new ones (a new
+  layout) every chunk.
 
   The env itself (its `course`, `mj_model`; the look-ahead switcher outside a step) is
   the pool's first layout. The stacked tables are constants of the compiled step: the
   renderer's 2D textures are kept once per layout in one array (about 1 MB a layout on
   the compound course) and indexed by offset, not copied per env. The Pallas shading
   (the GPU's default) then gets per-env tables, batched: on the CPU, interpreted, its
-  frames equal the XLA shading's (2026-12-21); not yet run on a GPU.
+  frames equal the XLA shading's (2026-12-21); not yet run on a GPU. The scene's
+  placements (`_scene_layout`, e.g. the dynamic obstacles) are stacked with the rest.
   """
   layouts_as_data = False  # it already is a set of layouts
 
-  def __init__(self, config: TurtlebotConfig):
+  def __init__(self, config):
     pool = tuple(int(s) for s in config.layout_pool)
     if not pool:
       raise ConfigError('LayoutPoolEnv needs a layout_pool (course seeds)')
@@ -500,6 +517,10 @@ class LayoutPoolEnv(TurtlebotEnv):
   def step(self, state: base.State, action: jax.Array) -> base.State:
     with self._swap_layout(self._pool_layout(state.info['layout']), check=False):
       return super().step(state, action)
+
+
+class LayoutPoolEnv(LayoutPool, TurtlebotEnv):
+  """The plain Turtlebot on a pool of layouts (`LayoutPool`)."""
 
 
 def make_turtlebot(**overrides) -> TurtlebotEnv:
