@@ -106,15 +106,18 @@ def activation_map(course, paths: Sequence[tuple[str, np.ndarray, np.ndarray]],
   return fig
 
 
-def episode_ends(course, ends: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+def episode_ends(course, ends: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray,
+                                               np.ndarray, np.ndarray]],
                  policy_names: Sequence[str], maps_per_row: int = 3):
   """Where episodes end, over many episodes: on top, the fraction of each selector's
   episodes that got at least s metres along the course (regions shaded as on the
   floor); below, one map per selector with the end of every failed episode, coloured
-  by the policy running when it ended.
+  by the policy running when it ended: a cross where it collided, a ring where it
+  ran out of time (or faulted).
 
   Each end is (title, end_xy float (E, 2), end_progress float (E,), success (E,),
-  end_active int (E,)); `course` has `draw(ax)`, `length` and `region_spans()`.
+  end_active int (E,), collision (E,)); `course` has `draw(ax)`, `length` and
+  `region_spans()`.
   """
   plt = pyplot()
   cols = min(maps_per_row, len(ends))
@@ -128,7 +131,7 @@ def episode_ends(course, ends: Sequence[tuple[str, np.ndarray, np.ndarray, np.nd
   for s0, s1, region in course.region_spans():
     ax.axvspan(s0, s1, color=np.array(arena.THEMES[region].floor_rgb) / 255, alpha=0.25, lw=0)
   s = np.linspace(0.0, course.length, 400)
-  for i, (title, _, progress, success, _) in enumerate(ends):
+  for i, (title, _, progress, success, _, _) in enumerate(ends):
     reached = np.where(np.asarray(success) > 0, course.length, np.asarray(progress) * course.length)
     # Dash patterns keep equal curves (e.g. a switcher that never switches and the
     # policy it runs) visible on top of each other.
@@ -140,16 +143,22 @@ def episode_ends(course, ends: Sequence[tuple[str, np.ndarray, np.ndarray, np.nd
   ax.set_ylabel('fraction of episodes that got there')
   ax.set_title(f'How far along the course the episodes got ({len(ends[0][2])} per policy)')
   ax.legend(fontsize=8, loc='best')
-  for k, (title, xy, _, success, active) in enumerate(ends):
+  for k, (title, xy, _, success, active, collision) in enumerate(ends):
     ax = fig.add_subplot(grid[1 + k // cols, k % cols])
     course.draw(ax, show_centreline=False)
     failed = np.asarray(success) <= 0
+    hit = failed & (np.asarray(collision) > 0)
     xy, active = np.asarray(xy), np.asarray(active)
     for p, name in enumerate(policy_names):
-      sel = failed & (active == p)
-      if sel.any():
-        ax.scatter(xy[sel, 0], xy[sel, 1], s=14, marker='x', lw=1.0, alpha=0.6, zorder=3,
-                   color=POLICY_COLOURS[p % len(POLICY_COLOURS)], label=f'{name} ({sel.sum()})')
+      colour = POLICY_COLOURS[p % len(POLICY_COLOURS)]
+      crashed, timed_out = hit & (active == p), failed & ~hit & (active == p)
+      if crashed.any():
+        ax.scatter(xy[crashed, 0], xy[crashed, 1], s=14, marker='x', lw=1.0, alpha=0.6,
+                   zorder=3, color=colour, label=f'{name}: {crashed.sum()} collided')
+      if timed_out.any():
+        ax.scatter(xy[timed_out, 0], xy[timed_out, 1], s=16, marker='o', lw=1.0, alpha=0.6,
+                   zorder=3, facecolors='none', edgecolors=colour,
+                   label=f'{name}: {timed_out.sum()} out of time')
     if failed.any():
       ax.legend(loc='best', fontsize=7, title='ended under', title_fontsize=7)
     ax.set_title(f'{title}\n{int((~failed).sum())} of {len(failed)} reached the goal', fontsize=9)

@@ -14,7 +14,8 @@ from mjxnav.renderer import lidar_angles
 
 
 def write_episode_ends(course, results, names, path):
-  ends = [(title, r.end_xy, r.end_progress, r.success, r.end_active) for title, r in results.items()]
+  ends = [(title, r.end_xy, r.end_progress, r.success, r.end_active, r.collision)
+          for title, r in results.items()]
   fig = viz.episode_ends(course, ends, names)
   return viz.save_figure(fig, str(path))
 
