@@ -5,21 +5,33 @@ LIDAR, then the table (learned vs hand-crafted vs each behaviour alone) and the 
     python -m experiments.dynamic_run --out runs/dynamic --preset cpu        # 2 CPU cores, ~25 min
     python -m experiments.dynamic_run --out /tmp/dynamic --preset smoke      # CPU check
 
+Layouts: the reproduction's three disjoint sets (`mjxnav.app.presets`), each layout
+with its own obstacles (their cells come from its path): the meta-policy trains on a
+layout drawn per episode from TRAIN_SEEDS (random starts), its periodic evaluations
+(which keep the best checkpoint) play VAL_SEEDS from the start, and the table's layout
+sweep plays HELDOUT_SEEDS, which nothing trains or selects on. `--layouts one` trains
+on course seed 0 alone, as the first runs did.
+
 Stages (--stages): meta (`app.train_meta`: the meta DQN on turtlebot-dynamic, obs = 2
 stacked 360-ray scans, vector torso; the low-level behaviours are the robot's scripted
 'drive' and 'yield', `baselines.named_policies`), table (`app.eval_table`: --episodes per
-row from the start cell, table.md, results.json, activation_map.png, episode video with
-the LIDAR scan beside the top-down view). Everything goes under --out:
+row from the start cell of course seed 0, table.md, results.json, activation_map.png,
+episode video with the LIDAR scan beside the top-down view; then every row on each
+held-out layout, sweep_layouts.md with paired intervals over the layouts). Everything
+goes under --out:
 
     OUT/meta/            the meta-policy's run directory (with meta_env.json)
-    OUT/table/           table.md, results.json, activation_map.png, episode.mp4 (.gif)
+    OUT/table/           table.md, results.json, activation_map.png, episode.mp4 (.gif),
+                         sweep_layouts.{md,json,png}
     OUT/timings.json     wall time of each stage (kept across runs), device, env steps
 
 Training resumes from OUT/meta's newest checkpoint (--meta-steps higher to go on).
 The same as the CLI:
     mjxnav train-meta --env turtlebot-dynamic --low drive yield --n-steps 2 --out OUT/meta \\
-        --env-set random_start_fraction=0.5 --steps ... --num-envs ...
-    mjxnav eval-table --env turtlebot-dynamic --meta OUT/meta --episodes 1000 --out OUT/table
+        --env-set random_start_fraction=0.5 --env-set layout_pool=1000:1064 \\
+        --eval-env-set layout_pool=900:908 --eval-env-set random_start_fraction=0 --steps ...
+    mjxnav eval-table --env turtlebot-dynamic --meta OUT/meta --episodes 1000 --out OUT/table \\
+        --course-seeds $(seq 0 23)
 """
 
 from __future__ import annotations
@@ -33,6 +45,7 @@ from pathlib import Path
 import jax
 
 from mjxnav import app, dqn, hier
+from mjxnav.app import presets as protocol
 from mjxnav.cli import parse_env_overrides
 from mjxnav.config import apply_overrides
 
@@ -43,11 +56,12 @@ LOW = ('drive', 'yield')
 @dataclasses.dataclass(frozen=True)
 class Preset:
   """A preset's learner (`total_steps` counts meta-steps), N, eval-table episodes per
-  row and the training's wall-time cap."""
+  row (and per row and held-out layout) and the training's wall-time cap."""
   config: dqn.DQNConfig
   n_steps: int
   episodes: int
   minutes: float
+  sweep_episodes: int = 64
 
 
 PRESETS = {
@@ -56,7 +70,8 @@ PRESETS = {
         total_steps=8_192, num_envs=64, discount_mode='smdp', burn_in=1024,
         replay_size=16384, batch_size=64, updates_per_iteration=1, iterations_per_chunk=32,
         target_update_period=100, learning_rate=0.0005, epsilon_decay_steps=4096,
-        eval_every=8192, eval_episodes=16), n_steps=2, episodes=32, minutes=10.0),
+        eval_every=8192, eval_episodes=16), n_steps=2, episodes=32, minutes=10.0,
+        sweep_episodes=8),
     # 2 CPU cores, ~15 minutes of training (LIDAR obs and scripted behaviours: no camera,
     # no low-level networks, so a CPU trains the meta-policy for real).
     'cpu': Preset(dqn.DQNConfig(
@@ -70,7 +85,7 @@ PRESETS = {
         replay_size=1_000_000, batch_size=512, updates_per_iteration=4,
         iterations_per_chunk=100, target_update_period=500, learning_rate=0.0001,
         epsilon_decay_steps=1_000_000, eval_every=500_000, eval_episodes=512,
-        keep_checkpoints=1), n_steps=2, episodes=1000, minutes=4.0),
+        keep_checkpoints=1), n_steps=2, episodes=1000, minutes=4.0, sweep_episodes=1000),
 }
 
 
@@ -107,6 +122,12 @@ def main(argv=None):
                  help='env option (both stages; repeatable)')
   p.add_argument('--train-start-fraction', type=float, default=0.5,
                  help='random_start_fraction while training (evaluation starts at cell 0)')
+  p.add_argument('--layouts', choices=['pool', 'one'], default='pool',
+                 help="train on the TRAIN_SEEDS pool and sweep HELDOUT_SEEDS (default), or "
+                      "on course seed 0 alone with no sweep")
+  p.add_argument('--heldout', type=int, metavar='K',
+                 help='sweep only the first K held-out layouts (a quick look)')
+  p.add_argument('--sweep-episodes', type=int, help='episodes per row and held-out layout')
   p.add_argument('--no-video', action='store_true')
   args = p.parse_args(argv)
   preset = PRESETS[args.preset]
@@ -124,10 +145,14 @@ def main(argv=None):
   out.mkdir(parents=True, exist_ok=True)
   timings = Timings(out)
   meta_dir = out / 'meta'
+  pooled = args.layouts == 'pool'
   if 'meta' in args.stages:
     t0 = time.perf_counter()
+    layouts = {'layout_pool': protocol.TRAIN_SEEDS} if pooled else {}
     spec = hier.MetaSpec(ENV, low=LOW, n_steps=n_steps, env_kwargs={
-        'random_start_fraction': args.train_start_fraction, **env_kwargs})
+        'random_start_fraction': args.train_start_fraction, **layouts, **env_kwargs},
+        eval_env_kwargs={'layout_pool': protocol.VAL_SEEDS,
+                         'random_start_fraction': 0.0} if pooled else {})
     res = app.train_meta(app.MetaRun(spec, str(meta_dir), cfg, resume=True,
                                      time_limit_min=minutes))
     timings.stamp('train_meta', t0, env_steps=res.env_steps,
@@ -137,9 +162,12 @@ def main(argv=None):
 
   if 'table' in args.stages:
     t0 = time.perf_counter()
-    rec = app.eval_table(app.TableRun(ENV, str(out / 'table'), meta=str(meta_dir),
-                                      n_steps=n_steps, episodes=episodes,
-                                      env_kwargs=env_kwargs, video=not args.no_video))
+    heldout = protocol.HELDOUT_SEEDS[:args.heldout] if pooled else ()
+    rec = app.eval_table(app.TableRun(
+        ENV, str(out / 'table'), meta=str(meta_dir), n_steps=n_steps, episodes=episodes,
+        env_kwargs=env_kwargs, course_seeds=heldout,
+        sweep_episodes=args.sweep_episodes or preset.sweep_episodes,
+        video=not args.no_video))
     timings.stamp('eval_table', t0, eval_wall_s_incl_compile=rec['wall_s_incl_compile'],
                   results={k: {m: v[m] for m in ('success_rate', 'return_mean', 'return_ci95')}
                            for k, v in rec['results'].items()})

@@ -19,7 +19,7 @@ class EnvSpec:
   summary: str
   kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
   # Its layouts (course seeds) can be data of one compilation: the env takes a
-  # `layout_pad` and has `layout_arrays` / `use_layout` (the plain Turtlebot).
+  # `layout_pad` and has `layout_arrays` / `use_layout` (the Turtlebot envs).
   layouts_as_data: bool = False
 
 

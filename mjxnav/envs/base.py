@@ -139,7 +139,7 @@ class NavEnv(brax_base.Env):
     meta_info_keys: `info` keys a meta-env copies out of each step (privileged inputs
       of hand-crafted switchers, e.g. turtlebot-dynamic's threat distance).
     layouts_as_data: `layout_arrays()` / `use_layout(arrays)` run other layouts of the
-      course in one compilation (the plain Turtlebot).
+      course in one compilation (the Turtlebot envs, dynamic obstacles included).
     observes_lazily: `observation(state)` computes the observation of a state stepped
       without it (a meta-env whose policies ignore obs steps without the camera).
   """
