@@ -108,7 +108,7 @@ def activation_map(course, paths: Sequence[tuple[str, np.ndarray, np.ndarray]],
 
 def episode_ends(course, ends: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray,
                                                np.ndarray, np.ndarray]],
-                 policy_names: Sequence[str], maps_per_row: int = 3):
+                 policy_names: Sequence[str], maps_per_row: int = 3, decorate=None):
   """Where episodes end, over many episodes: on top, the fraction of each selector's
   episodes that got at least s metres along the course (regions shaded as on the
   floor); below, one map per selector with the end of every failed episode, coloured
@@ -117,7 +117,7 @@ def episode_ends(course, ends: Sequence[tuple[str, np.ndarray, np.ndarray, np.nd
 
   Each end is (title, end_xy float (E, 2), end_progress float (E,), success (E,),
   end_active int (E,), collision (E,)); `course` has `draw(ax)`, `length` and
-  `region_spans()`.
+  `region_spans()`. `decorate(ax)`, if given, draws more on each map (the obstacles).
   """
   plt = pyplot()
   cols = min(maps_per_row, len(ends))
@@ -146,6 +146,8 @@ def episode_ends(course, ends: Sequence[tuple[str, np.ndarray, np.ndarray, np.nd
   for k, (title, xy, _, success, active, collision) in enumerate(ends):
     ax = fig.add_subplot(grid[1 + k // cols, k % cols])
     course.draw(ax, show_centreline=False)
+    if decorate is not None:
+      decorate(ax)
     failed = np.asarray(success) <= 0
     hit = failed & (np.asarray(collision) > 0)
     xy, active = np.asarray(xy), np.asarray(active)

@@ -13,10 +13,10 @@ from mjxnav.evaluation.rows import HANDCRAFTED, HANDCRAFTED_AHEAD, HANDCRAFTED_S
 from mjxnav.renderer import lidar_angles
 
 
-def write_episode_ends(course, results, names, path):
+def write_episode_ends(course, results, names, path, decorate=None):
   ends = [(title, r.end_xy, r.end_progress, r.success, r.end_active, r.collision)
           for title, r in results.items()]
-  fig = viz.episode_ends(course, ends, names)
+  fig = viz.episode_ends(course, ends, names, decorate=decorate)
   return viz.save_figure(fig, str(path))
 
 

@@ -101,7 +101,8 @@ def eval_table(env_name: str, low: Sequence[str], meta_dir: str | None, out_dir:
   # Only the low-level policies: the single compound policy is run alone, never picked.
   files.append(write_activation_maps(meta, results, names[:len(low)], out / 'activation_map.png'))
   if ends:
-    files.append(write_episode_ends(course, results, names, out / 'episode_ends.png'))
+    files.append(write_episode_ends(course, results, names, out / 'episode_ends.png',
+                                    decorate=meta.env.draw_scene))
   if video and LEARNED in selectors:
     files.append(write_episode_video(env_name, low, n_steps, meta_dir, out / video_name,
                                      env_kwargs=env_kwargs, seed=seed, episodes=episodes,
@@ -224,7 +225,8 @@ def sweep_layouts(env_name: str, low: Sequence[str], meta_dir: str | None, out_d
                    **({'reached': reached[name]} if reached else {}),
                    **({'paired_learned_minus': paired[name]} if name in paired else {})})
     if reached:
-      write_episode_ends(course, res, row_names, out / f'episode_ends_layout{cs}.png')
+      write_episode_ends(course, res, row_names, out / f'episode_ends_layout{cs}.png',
+                         decorate=env.draw_scene)
     print(f'layout {cs}: ' + ', '.join(
         f'{name} {100 * r.success.mean():.1f}% / {r.returns.mean():.1f}' for name, r in res.items()))
     # A layout takes minutes on a CPU: what is done is on disk before the next starts.
