@@ -658,6 +658,25 @@ def test_eval_table_writes_where_episodes_end(monkeypatch, tmp_path):
   assert (tmp_path / 'episode_ends.png').stat().st_size > 0
 
 
+def test_episode_ends_marks_how_each_failed_episode_ended():
+  """Five episodes by hand: one success (not drawn), pi1 collides at x = 2, pi2
+  collides at x = 8 and runs out of time twice at x = 9: each behaviour's crosses and
+  rings at those ends, counted in the legend; `decorate` draws on every map."""
+  from mjxnav import viz
+  drawn = []
+  ends = [('learned', np.array([[12, 0], [2, 0], [8, 0], [9, 0], [9, 1]], float),
+           np.array([1.0, 2 / 12, 8 / 12, 0.75, 0.75]), np.array([1, 0, 0, 0, 0]),
+           np.array([0, 0, 1, 1, 1]), np.array([0, 1, 1, 0, 0]))]
+  fig = viz.episode_ends(_ProbeCourse(), ends, ['pi1', 'pi2'], decorate=drawn.append)
+  ax = fig.axes[1]
+  assert drawn == [ax]
+  marks = {c.get_label(): np.asarray(c.get_offsets()).tolist() for c in ax.collections}
+  assert marks == {'pi1: 1 collided': [[2, 0]], 'pi2: 1 collided': [[8, 0]],
+                   'pi2: 2 out of time': [[9, 0], [9, 1]]}
+  assert [t.get_text() for t in ax.get_legend().get_texts()] == list(marks)
+  assert ax.get_title() == 'learned\n1 of 5 reached the goal'
+
+
 def test_eval_table_run_again_reads_its_episodes_back(monkeypatch, tmp_path, capsys):
   """Run again into the same --out with the same settings (say, after a layout sweep
   behind it was interrupted), the table is not evaluated again and its files are the
