@@ -256,8 +256,8 @@ def test_bad_meta_configs():
 
 def test_summary_intervals_by_hand():
   r = evaluation.EvalResult('x', np.array([1.0, 2.0, 3.0, 4.0]), np.array([1.0, 0.0, 1.0, 1.0]),
-                      np.ones(4), np.zeros(4), np.zeros((4, 2)), np.array([1.0, 0.5, 1.0, 1.0]),
-                      np.zeros(4, np.int32),
+                      np.ones(4), np.array([0.0, 1.0, 0.0, 0.0]), np.zeros((4, 2)),
+                      np.array([1.0, 0.5, 1.0, 1.0]), np.array([0, 1, 0, 0], np.int32),
                       np.zeros((1, 1, 2)), np.zeros((1, 1)), np.zeros((1, 1)))
   s = r.summary()
   assert s['return_mean'] == 2.5
@@ -269,6 +269,12 @@ def test_summary_intervals_by_hand():
   assert s['progress_mean'] == pytest.approx(3.5 / 4)
   assert r.summary(first=2)['return_mean_failure'] == 2.0
   assert r.summary(first=1)['return_mean_failure'] is None  # no failure among them
+  # Episode 1 failed by a collision under policy 1.
+  assert (s['collision_rate'], s['out_of_time_rate'], s['collisions_by_policy']) == (0.25, 0.0, [0, 1])
+  ok_one = r.summary(first=1)
+  assert (ok_one['collision_rate'], ok_one['out_of_time_rate'], ok_one['collisions_by_policy']) == (0.0, 0.0, [])
+  timed_out = dataclasses.replace(r, collision=np.zeros(4)).summary()
+  assert (timed_out['collision_rate'], timed_out['out_of_time_rate']) == (0.0, 0.25)
 
 
 def test_success_interval_holds_the_rate_at_0_and_100_percent():

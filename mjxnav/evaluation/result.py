@@ -43,6 +43,10 @@ class EvalResult:
     width = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     ok = s > 0
     prog = self.end_progress[:first] if first else self.end_progress
+    # How the failures ended: collided (under which policy: index into the meta-env's
+    # policies), or not (the time limit, or a physics fault).
+    hit = ~ok & ((self.collision[:first] if first else self.collision) > 0)
+    active = self.end_active[:first] if first else self.end_active
     # Where the return comes from: the paper's reward pays per step driven, so a long
     # failed episode can score near a success; these split it (None: no such episode,
     # or an env without progress).
@@ -52,7 +56,9 @@ class EvalResult:
             'length_mean': float((self.length[:first] if first else self.length).mean()),
             'return_mean_success': float(r[ok].mean()) if ok.any() else None,
             'return_mean_failure': float(r[~ok].mean()) if (~ok).any() else None,
-            'progress_mean': float(np.mean(prog)) if np.isfinite(prog).all() else None}
+            'progress_mean': float(np.mean(prog)) if np.isfinite(prog).all() else None,
+            'collision_rate': float(hit.mean()), 'out_of_time_rate': float((~ok & ~hit).mean()),
+            'collisions_by_policy': np.bincount(active[hit & (active >= 0)].astype(int)).tolist()}
 
 
 def concat_results(results: Sequence[EvalResult]) -> EvalResult:
