@@ -497,7 +497,8 @@ def build_parser() -> argparse.ArgumentParser:
   s.add_argument('--out', default='runs/demo', type=out_dir, help='output directory')
   s.add_argument('--quick', action='store_true', help='an even smaller run (smoke test)')
   s.add_argument('--check', metavar='README', help="then compare the table with README's "
-                 'demo table: every row it lists inside its 95 percent interval (exit 2 if not)')
+                 'demo table: no row it lists with a success rate significantly different '
+                 '(95 percent, two samples; exit 2 if one is)')
   s.set_defaults(fn=cmd_demo)
 
   s = sub.add_parser('reproduce', help="the whole Turtlebot table: train pi1, pi2, the single "

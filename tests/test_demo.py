@@ -1,5 +1,5 @@
-"""The demo's README check by hand: a row outside the README's interval, a missing row
-and a malformed block each say so; rows inside agree."""
+"""The demo's README check by hand: a row whose success differs significantly from the
+README's, a missing row and a malformed block each say so; rows that agree pass."""
 
 import json
 
@@ -20,7 +20,8 @@ README = """# x
 
 def _results(tmp_path, rates):
   path = tmp_path / 'results.json'
-  path.write_text(json.dumps({'results': {k: {'success_rate': v} for k, v in rates.items()}}))
+  path.write_text(json.dumps({'results': {k: {'success_rate': v, 'episodes': 40}
+                                          for k, v in rates.items()}}))
   return path
 
 
@@ -29,12 +30,18 @@ def test_check_readme_by_hand(tmp_path):
   readme.write_text(README)
   assert demo.readme_rows(README) == {'meta-policy (learned)': (80.0, 65.2, 89.5),
                                       'hand-crafted, by sight': (60.0, 44.6, 73.7)}
+  # Two samples of 40 episodes: 80% vs 70% differ by 10 points, under 1.96 x 9.6; 60% vs
+  # 45% by 15, under 1.96 x 11.0.
   same = _results(tmp_path, {'meta-policy (learned)': 0.70, 'hand-crafted, by sight': 0.45,
                              'pi1 alone': 0.0})
   assert demo.check_readme(readme, same) == []
-  off = _results(tmp_path, {'meta-policy (learned)': 0.90, 'hand-crafted, by sight': 0.6})
+  # 80% vs 100%: 20 points, over 1.96 x 6.3.
+  off = _results(tmp_path, {'meta-policy (learned)': 1.0, 'hand-crafted, by sight': 0.6})
   (problem,) = demo.check_readme(readme, off)
-  assert problem.startswith('meta-policy (learned): 90.0% success here, outside')
+  assert problem == ("meta-policy (learned): 100.0% success here, significantly different "
+                     "from the README's 80.0% [65.2, 89.5]")
+  # 80% vs 65%: 15 points, under 1.96 x 9.8; vs 55%: 25, over 1.96 x 10.1.
+  assert demo._same_rate(0.8, 0.65, 40) and not demo._same_rate(0.8, 0.55, 40)
   missing = _results(tmp_path, {'meta-policy (learned)': 0.8})
   assert demo.check_readme(readme, missing) == [
       f"row 'hand-crafted, by sight' of the README is not in {missing}"]
