@@ -272,8 +272,11 @@ class _Run:
       return
     # Events after the restored step go, as metrics.jsonl keeps its lines up to it (a
     # new run in a used out_dir: all of them, as metrics.jsonl is emptied).
+    # tensorboardX names event files by the second: a suffix keeps a writer opened in
+    # the same second as the last one (a quick resume) from overwriting its file.
     self.writer = SummaryWriter(str(self.out / 'tb'),
-                                purge_step=restored_step + 1 if resumed else 0)
+                                purge_step=restored_step + 1 if resumed else 0,
+                                filename_suffix=f'.{time.time_ns()}')
     self.jsonl = open(self.out / 'metrics.jsonl', 'a')
 
   def write(self, record: dict, env_steps: int) -> None:
