@@ -6,6 +6,7 @@ import json
 import pytest
 
 from mjxnav.app import demo
+from mjxnav.evaluation.stats import rates_agree
 from mjxnav.errors import ConfigError
 
 README = """# x
@@ -41,7 +42,7 @@ def test_check_readme_by_hand(tmp_path):
   assert problem == ("meta-policy (learned): 100.0% success here, significantly different "
                      "from the README's 80.0% [65.2, 89.5]")
   # 80% vs 65%: 15 points, under 1.96 x 9.8; vs 55%: 25, over 1.96 x 10.1.
-  assert demo._same_rate(0.8, 0.65, 40) and not demo._same_rate(0.8, 0.55, 40)
+  assert rates_agree(0.8, 0.65, 40) and not rates_agree(0.8, 0.55, 40)
   missing = _results(tmp_path, {'meta-policy (learned)': 0.8})
   assert demo.check_readme(readme, missing) == [
       f"row 'hand-crafted, by sight' of the README is not in {missing}"]

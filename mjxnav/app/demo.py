@@ -27,14 +27,13 @@ import time
 from pathlib import Path
 
 import jax
-import numpy as np
 
 from mjxnav import dqn, evaluation, viz
 from mjxnav.app.runs import MetaRun, TableRun, eval_table, train_meta
 from mjxnav.app.tools import render_course
 from mjxnav.errors import ConfigError
 from mjxnav.evaluation import read_meta_spec
-from mjxnav.evaluation.stats import Z95
+from mjxnav.evaluation.stats import rates_agree
 from mjxnav.hier import MetaSpec
 
 ASSETS = Path(__file__).resolve().parent.parent / 'assets' / 'turtlebot'
@@ -153,13 +152,6 @@ def readme_rows(text: str) -> dict[str, tuple[float, float, float]]:
   return rows
 
 
-def _same_rate(p_readme: float, p_here: float, n: int) -> bool:
-  """Whether two success rates of n episodes each agree at 95% (normal interval of
-  their difference)."""
-  sd = np.sqrt((p_readme * (1 - p_readme) + p_here * (1 - p_here)) / n)
-  return abs(p_here - p_readme) <= Z95 * sd + 1e-9
-
-
 def check_readme(readme: str | Path, results: str | Path) -> list[str]:
   """What differs between the README's demo table and a demo's results.json: each row
   the README lists must be in the results, and its success rate must not differ from
@@ -174,7 +166,7 @@ def check_readme(readme: str | Path, results: str | Path) -> list[str]:
       problems.append(f'row {name!r} of the README is not in {results}')
       continue
     p = 100 * got[name]['success_rate']
-    if not _same_rate(rate / 100, p / 100, int(got[name]['episodes'])):
+    if not rates_agree(rate / 100, p / 100, int(got[name]['episodes'])):
       problems.append(f'{name}: {p:.1f}% success here, significantly different from the '
                       f'README\'s {rate}% [{lo}, {hi}]')
   return problems

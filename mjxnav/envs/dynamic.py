@@ -313,14 +313,15 @@ class DynamicEnv(turtlebot.TurtlebotEnv):
     n = self.scene.count
     c = self.config
     k_speed, k_phase = jax.random.split(jax.random.fold_in(rng, _OBSTACLE_STREAM))
-    moving = jnp.asarray(self._placed().moving)
+    placed = self._placed()
+    moving = jnp.asarray(placed.moving)
     speed = jnp.where(moving, jax.random.uniform(k_speed, (n,), minval=c.speed_min,
                                                  maxval=c.speed_max), 0.0)
     phase = jnp.where(moving, jax.random.uniform(k_phase, (n,)), 0.0)
     extra = {'obstacle_speed': speed.astype(jnp.float32),
              'obstacle_phase': phase.astype(jnp.float32),
              'step_count': jnp.zeros((), jnp.int32)}
-    return self._placed().positions(0.0, speed, phase), extra
+    return placed.positions(0.0, speed, phase), extra
 
   def obstacle_positions(self, t, speed, phase) -> jax.Array:
     """Obstacle centres float32 (K, 3) at time `t` s (see the module docstring)."""

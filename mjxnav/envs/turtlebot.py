@@ -453,9 +453,8 @@ class TurtlebotEnv(base.MjxEnv):
 
 class LayoutPool:
   """A Turtlebot env (this mixin's next base) on a pool of layouts of its course
-  (`config.layout_pool`): each
-  `reset` draws one uniformly (from a split of its key; `info['layout']`, int32 index
-  into the pool) and the episode's steps run on it. Every layout is built at one pad
+  (`config.layout_pool`): each `reset` draws one uniformly (from a split of its key;
+  `info['layout']`, int32 index into the pool) and the episode's steps run on it. Every layout is built at one pad
   (`arena.padding_for` of the pool, unless `layout_pad` is given) and the pool's tables
   are stacked, so one compiled step serves them all. In training an env slot restarts
   from its latest reset: a learner with `DQNConfig.fresh_starts` draws new ones (a new

@@ -31,8 +31,9 @@ class EvalResult:
   trace_region: np.ndarray  # (E, T*N)
 
   def summary(self, first: int | None = None) -> dict[str, float]:
-    r = self.returns[:first] if first else self.returns
-    s = self.success[:first] if first else self.success
+    def head(a):  # the first `first` episodes (all without it)
+      return a[:first] if first else a
+    r, s = head(self.returns), head(self.success)
     n = len(r)
     # 95% confidence intervals: normal for the mean return, Wilson for success.
     half = mean_ci95(r)
@@ -42,18 +43,17 @@ class EvalResult:
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     width = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     ok = s > 0
-    prog = self.end_progress[:first] if first else self.end_progress
+    prog, active = head(self.end_progress), head(self.end_active)
     # How the failures ended: collided (under which policy: index into the meta-env's
     # policies), or not (the time limit, or a physics fault).
-    hit = ~ok & ((self.collision[:first] if first else self.collision) > 0)
-    active = self.end_active[:first] if first else self.end_active
+    hit = ~ok & (head(self.collision) > 0)
     # Where the return comes from: the paper's reward pays per step driven, so a long
     # failed episode can score near a success; these split it (None: no such episode,
     # or an env without progress).
     return {'episodes': n, 'return_mean': float(r.mean()), 'return_ci95': float(half),
             'success_rate': p, 'success_ci95_lo': float(np.clip(centre - width, 0.0, p)),
             'success_ci95_hi': float(np.clip(centre + width, p, 1.0)),
-            'length_mean': float((self.length[:first] if first else self.length).mean()),
+            'length_mean': float(head(self.length).mean()),
             'return_mean_success': float(r[ok].mean()) if ok.any() else None,
             'return_mean_failure': float(r[~ok].mean()) if (~ok).any() else None,
             'progress_mean': float(np.mean(prog)) if np.isfinite(prog).all() else None,

@@ -22,6 +22,13 @@ def mean_ci95(x: np.ndarray) -> float:
   return float(Z95 * x.std(ddof=1) / np.sqrt(n)) if n > 1 else float('nan')
 
 
+def rates_agree(p_a: float, p_b: float, n: int) -> bool:
+  """Whether two success rates (fractions), each of its own n episodes, do not differ
+  at 95% (the normal interval of the difference of two independent proportions)."""
+  sd = np.sqrt((p_a * (1 - p_a) + p_b * (1 - p_b)) / n)
+  return bool(abs(p_a - p_b) <= Z95 * sd + 1e-9)
+
+
 def paired_difference(a, b) -> dict[str, float]:
   """`a` minus `b` (`EvalResult`s), episode by episode: both must have played the same
   episodes (the rows of one `make_evaluator` call, or of calls with the same key, episode count,
