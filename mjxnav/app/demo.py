@@ -2,15 +2,15 @@
 
 1. Draws the short compound course (`course.png`).
 2. Loads the shipped policies, trained on a GPU by `mjxnav reproduce --preset gpu`
-   (docs/RESULTS.md): pi1 (brick), pi2 (dark) and the meta-policy that sequences them,
-   none of them trained on this course.
+   (docs/RESULTS.md): pi1 (brick), pi2 (dark), the meta-policy that sequences them and
+   the single policy trained on the compound layouts, none of them on this course.
 3. Trains a meta-policy over the same pi1 and pi2 here, for a fixed budget of
    meta-steps (the same policy on a slow machine as on a fast one, only later), and
    draws its learning curve (`learning_curve.png`, its training episodes: the table
    is its evaluation).
 4. Evaluates, in one jitted sweep, the shipped meta-policy, the one trained here, the
-   hand-crafted switchers and each policy alone (`table/table.md`, with the shipped
-   meta-policy minus every other row, episode by episode).
+   hand-crafted switchers, the single policy and each policy alone (`table/table.md`,
+   with the shipped meta-policy minus every other row, episode by episode).
 Meanwhile a second thread writes an episode of the shipped meta-policy with its camera
 and the policy it runs (`table/episode.gif`): its compilation, one core's work, runs
 beside training's. Prints each stage's wall time. `check_readme` compares the table
@@ -39,6 +39,7 @@ from mjxnav.hier import MetaSpec
 ASSETS = Path(__file__).resolve().parent.parent / 'assets' / 'turtlebot'
 ENV = 'turtlebot-tiny-compound'
 SHIPPED_META = ASSETS / 'meta'
+SHIPPED_SINGLE = ASSETS / 'single'
 TRAINED_HERE = 'meta-policy (trained here)'
 EPISODES = 40
 # A step budget, not a time limit: the outcome is then the same on a slow machine as on
@@ -63,8 +64,9 @@ def shipped_policies() -> list[str] | None:
 def _shipped() -> tuple[list[str], int]:
   """The shipped low-level policies and the meta-policy's N."""
   low = shipped_policies()
-  if low is None or not (SHIPPED_META / 'meta_env.json').exists():
-    raise ConfigError(f'the shipped policies are missing from {ASSETS} (pi1, pi2, meta): '
+  if (low is None or not (SHIPPED_META / 'meta_env.json').exists()
+      or not (SHIPPED_SINGLE / 'checkpoints').is_dir()):
+    raise ConfigError(f'the shipped policies are missing from {ASSETS} (pi1, pi2, meta, single): '
                       'reinstall mjxnav, or run `mjxnav reproduce --preset gpu`')
   return low, read_meta_spec(SHIPPED_META).n_steps
 
@@ -118,7 +120,7 @@ def run(out_dir: str = 'runs/demo', quick: bool = False) -> dict:
 
   t0 = time.perf_counter()
   rec = eval_table(TableRun(ENV, str(out / 'table'), meta=str(SHIPPED_META), low=tuple(low),
-                            n_steps=n_steps, episodes=episodes,
+                            single=str(SHIPPED_SINGLE), n_steps=n_steps, episodes=episodes,
                             others={TRAINED_HERE: str(out / 'meta')}, video=False))
   times['table'] = time.perf_counter() - t0
   if gif_path:
