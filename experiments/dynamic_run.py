@@ -79,27 +79,31 @@ PRESETS = {
         replay_size=100_000, batch_size=64, updates_per_iteration=1, iterations_per_chunk=50,
         target_update_period=500, learning_rate=0.0003, epsilon_decay_steps=40_000,
         eval_every=25_000, eval_episodes=32), n_steps=2, episodes=128, minutes=15.0),
-    # One H100 (a few minutes of training; --minutes caps it).
+    # One GPU, 6.2 minutes of training (--minutes caps it): ~16M meta-steps on an H200,
+    # 8 updates of 512 per iteration of 2,048 envs (each transition sampled twice, as on
+    # the CPU).
     'gpu': Preset(dqn.DQNConfig(
-        total_steps=5_000_000, num_envs=2048, discount_mode='smdp', burn_in=50_000,
-        replay_size=1_000_000, batch_size=512, updates_per_iteration=4,
-        iterations_per_chunk=100, target_update_period=500, learning_rate=0.0001,
-        epsilon_decay_steps=1_000_000, eval_every=500_000, eval_episodes=512,
-        keep_checkpoints=1), n_steps=2, episodes=1000, minutes=4.0, sweep_episodes=1000),
+        total_steps=20_000_000, num_envs=2048, discount_mode='smdp', burn_in=50_000,
+        replay_size=1_000_000, batch_size=512, updates_per_iteration=8,
+        iterations_per_chunk=100, target_update_period=1000, learning_rate=0.0001,
+        epsilon_decay_steps=1_000_000, eval_every=1_000_000, eval_episodes=512,
+        keep_checkpoints=1), n_steps=2, episodes=1000, minutes=6.2, sweep_episodes=1000),
 }
 
 
 class Timings:
-  """OUT/timings.json: each stage's wall time and what it did (a stage run again
-  replaces its entry), the device, and the total over the stages."""
+  """OUT/timings.json: each stage's wall time, device and what it did (a stage run
+  again replaces its entry), and the total over the stages. The stages may run on
+  different machines (training on a GPU, the table on a CPU)."""
 
   def __init__(self, out: Path):
     self.path = out / 'timings.json'
     self.data = json.loads(self.path.read_text()) if self.path.exists() else {}
-    self.data['device'] = str(jax.devices()[0])
+    self.data.pop('device', None)  # the old file-wide entry named only the last machine
 
   def stamp(self, stage: str, t0: float, **extra):
-    self.data[stage] = {'wall_s': time.perf_counter() - t0, **extra}
+    self.data[stage] = {'wall_s': time.perf_counter() - t0, 'device': str(jax.devices()[0]),
+                        **extra}
     self.data['total_wall_s'] = sum(v['wall_s'] for v in self.data.values()
                                     if isinstance(v, dict) and 'wall_s' in v)
     self.path.write_text(json.dumps(self.data, indent=1))
