@@ -264,7 +264,8 @@ def cmd_eval_table(args):
                      env_kwargs=parse_env_overrides(args.env_set),
                      policies=tuple(args.policies) if args.policies else None,
                      sweep_n=tuple(args.sweep_n or ()), course_seeds=tuple(args.course_seeds or ()),
-                     sweep_episodes=args.sweep_episodes, video=not args.no_video)
+                     sweep_episodes=args.sweep_episodes, layout_batch=args.layout_batch,
+                     video=not args.no_video)
   rec = app.eval_table(run)
   print(f'wrote {args.out}/: {", ".join(os.path.basename(f) for f in rec["files"])}')
 
@@ -423,6 +424,10 @@ def build_parser() -> argparse.ArgumentParser:
                       'over different layouts combine with `mjxnav combine-layouts`. '
                       'Turtlebot layouts share one compilation (each built at its '
                       "course's standard size: env option layout_pad)")
+  s.add_argument('--layout-batch', type=COUNT, default=1, metavar='G',
+                 help='layouts of --course-seeds played at once, G x --sweep-episodes '
+                      'episodes a batch (a GPU wants thousands); another G rounds mjx.step '
+                      'differently, so its episodes are another sample')
   s.add_argument('--policies', nargs='+', metavar='NAME',
                  help='only these rows (fewer is faster; each plays the episodes it plays in '
                       'the full table): learned, region, ahead, sight, single, and each '

@@ -92,6 +92,8 @@ CASES = [
      r'unknown hexapod option\(s\) course_seed'),
     ('table-zero-sweep-episodes', 'eval-table --env probe-obs-action --low {run} --out {new} --sweep-episodes 0',
      r"argument --sweep-episodes: must be an integer >= 1, got '0'"),
+    ('table-zero-layout-batch', 'eval-table --env probe-obs-action --low {run} --out {new} --layout-batch 0',
+     r"argument --layout-batch: must be an integer >= 1, got '0'"),
     ('buffer-below-batch', 'train --env probe-constant --out {new} --set replay_size=10',
      r'replay_size \(10\) is smaller than batch_size \(512\); raise replay_size or lower batch_size'),
     ('buffer-per-env', 'train --env probe-constant --out {new} --num-envs 600 --set replay_size=600 --set batch_size=8 --set burn_in=0',

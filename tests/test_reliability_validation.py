@@ -200,3 +200,16 @@ def test_every_numeric_flag_refuses_nan_and_out_of_range(cmd, flag, check, capfd
     assert len(lines) == 1 and not out, err
     assert lines[0].startswith(f'mjxnav {cmd}: error: argument {flag}'), lines[0]
     assert repr(text) in lines[0], lines[0]
+
+
+def test_eval_table_flags_reach_the_table_run(monkeypatch, tmp_path):
+  """`eval-table --layout-batch G --sweep-episodes E --course-seeds ...` builds the
+  TableRun the sweep plays (G layouts a batch), not the defaults."""
+  from mjxnav import app
+  got = []
+  monkeypatch.setattr(app, 'eval_table', lambda run: got.append(run) or {'files': []})
+  assert cli.main(['eval-table', '--env', 'turtlebot-compound', '--low', 'a', 'b',
+                   '--course-seeds', '3', '4', '--sweep-episodes', '64', '--layout-batch', '2',
+                   '--out', str(tmp_path / 't')]) == 0
+  (run,) = got
+  assert (run.layout_batch, run.sweep_episodes, run.course_seeds) == (2, 64, (3, 4))
