@@ -313,7 +313,7 @@ def cmd_reproduce(args):
   from mjxnav.app import reproduce
   reproduce.run(args.out, args.preset, stages=args.stages, time_limit_min=args.time_limit,
                 stage_minutes=args.stage_minutes, learner=args.learner,
-                low_overrides=args.set, meta_overrides=args.meta_set, log=_log,
+                meta_low=args.meta_low, low_overrides=args.set, meta_overrides=args.meta_set, log=_log,
                 progress=not args.no_progress)
 
 
@@ -532,6 +532,9 @@ def build_parser() -> argparse.ArgumentParser:
                  help="every stage's learner in place of the preset's (pqn): dqn is the "
                       "paper's double dueling DQN at its GPU settings, for the side-by-side "
                       'comparison (give it its own --out)')
+  s.add_argument('--meta-low', nargs='+', choices=('pi1', 'pi2', 'single'), metavar='STAGE',
+                 help='the policies the meta-policy sequences, in action order (default: '
+                      'pi1 pi2; e.g. pi1 pi2 single: the single policy as a third behaviour)')
   s.add_argument('--set', metavar='KEY=VALUE', action='append', default=[],
                  help='a learner setting of pi1, pi2 and the single policy (DQNConfig '
                       'field), e.g. --set compute_dtype=bfloat16; repeatable')

@@ -749,24 +749,49 @@ def test_low_level_run_directories_resolve_from_anywhere(tmp_path, monkeypatch):
   assert evaluation.resolve_run_dir('mjxnav/assets/turtlebot/pi1') == 'mjxnav/assets/turtlebot/pi1'
 
 
-def test_shipped_meta_policy_loads_and_starts_with_pi1():
-  """The shipped meta-policy (package data) loads from any working directory with
-  the shipped pi1 and pi2 its meta_env.json names, and at the course's start (a brick
-  corridor, where pi2 alone crashes within ~10 steps) it picks pi1."""
+def test_shipped_meta_policy_loads_and_never_starts_with_pi2():
+  """The shipped meta-policy (package data) loads from any working directory with the
+  shipped pi1, pi2 and single policy its meta_env.json names, and at the course's start
+  (a brick corridor, where pi2 alone crashes within ~10 steps) it never picks pi2."""
   from pathlib import Path
   from mjxnav.app import demo
-  meta_dir = Path(demo.shipped_policies()[0]).parent / 'meta'
-  spec = evaluation.read_meta_spec(str(meta_dir))
-  low = [evaluation.resolve_run_dir(d) for d in spec.low]
-  assert [Path(d).resolve() for d in low] == [Path(d).resolve() for d in demo.shipped_policies()]
-  assert spec.n_steps == 2
-  params, info = dqn.load_policy(str(meta_dir))
-  assert info['num_actions'] == 2 and tuple(info['obs_shape']) == (48, 64, 3)
+  spec = evaluation.read_meta_spec(str(demo.SHIPPED_META))
+  low = [Path(evaluation.resolve_run_dir(d)).resolve() for d in spec.low]
+  assert low == [Path(d).resolve() for d in demo.shipped_policies() + [str(demo.SHIPPED_SINGLE)]]
+  assert spec.n_steps == 2 and spec.policy_names == ('pi1', 'pi2', 'compound')
+  params, info = dqn.load_policy(str(demo.SHIPPED_META))
+  assert info['num_actions'] == 3 and tuple(info['obs_shape']) == (48, 64, 3)
   env = mjxnav.make(spec.env)
-  state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 4))
+  state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 8))
   net = dqn.greedy_policy(params, info).network
   q = np.asarray(jax.jit(lambda o: net.apply(params, o))(state.obs))
-  assert (q.argmax(-1) == 0).all(), q
+  assert (q.argmax(-1) != 1).all(), q
+
+
+def test_a_single_policy_the_meta_policy_sequences_is_played_once():
+  """Where the single compound policy is also one of the low-level policies (the shipped
+  meta-policy sequences pi1, pi2 and it), `build` loads it once, however its path is
+  written: its row is the single policy's and plays the same episodes as when it is
+  loaded apart, it has no 'alone' row, and the maps call it 'compound'."""
+  from mjxnav.app import demo
+  pi1, pi2 = demo.shipped_policies()
+  single = str(demo.SHIPPED_SINGLE)
+  shared, rows, names = evaluation.build(
+      'turtlebot-tiny-compound', [pi1, pi2, 'mjxnav/assets/turtlebot/single'], 2, None,
+      single=single)
+  assert shared.num_actions == 3 and names == ['pi1', 'pi2', 'compound']
+  assert list(rows)[-3:] == [evaluation.SINGLE, 'pi1 alone', 'pi2 alone']
+  apart, rows_apart, names_apart = evaluation.build(
+      'turtlebot-tiny-compound', [pi1, pi2], 2, None, single=single, policies=['single'])
+  assert apart.num_actions == 3 and names_apart == ['pi1', 'pi2', 'compound']
+  key = jax.random.PRNGKey(3)
+  a = evaluation.make_evaluator(shared, {evaluation.SINGLE: rows[evaluation.SINGLE]}, 4,
+                                max_meta_steps=30)(key)[evaluation.SINGLE]
+  b = evaluation.make_evaluator(apart, rows_apart, 4, max_meta_steps=30)(key)[evaluation.SINGLE]
+  assert (a.end_active == 2).all() and (b.end_active == 2).all()
+  assert a.length.max() > 20  # it drove
+  np.testing.assert_array_equal(a.returns, b.returns)
+  np.testing.assert_array_equal(a.end_xy, b.end_xy)
 
 
 def test_an_eval_meta_env_reuses_the_loaded_low_level_policies(monkeypatch):

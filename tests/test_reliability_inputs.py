@@ -51,6 +51,8 @@ CASES = [
      r"unknown DQNConfig key 'nope'; valid keys: "),
     ('reproduce-unknown-set-key', 'reproduce --out {new} --set nope=1',
      r"unknown DQNConfig key 'nope'; valid keys: "),
+    ('reproduce-meta-low-twice', 'reproduce --out {new} --stages meta --meta-low pi1 pi1',
+     r"Preset.meta_low names a stage twice: \('pi1', 'pi1'\)"),
     ('render-no-course', 'render --env probe-constant --out {new}.png',
      r"env 'probe-constant' \(Probe: .*\) lacks a course map, which this command needs"),
     ('bench-no-physics', 'bench --env probe-constant --sections physics',

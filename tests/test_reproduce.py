@@ -78,6 +78,11 @@ def test_reproduce_tiny_killed_mid_stage_resumes_and_writes_the_tables(tmp_path)
   assert {r['course_seed'] for r in rows} == heldout
   assert {'meta-policy (learned)', 'hand-crafted, by sight', 'low-level policy (compound env.)',
           'pi1 alone', 'pi2 alone'} <= {r['policy'] for r in rows}
+  # The meta-policy sequences pi1, pi2 and the single policy (Preset.meta_low): the
+  # single policy's row is that third behaviour, played once, not again as 'alone'.
+  spec = json.loads((out / 'meta' / 'meta_env.json').read_text())
+  assert [Path(d).name for d in spec['low']] == ['pi1', 'pi2', 'single']
+  assert not {'compound alone', 'pi3 alone'} & {r['policy'] for r in rows}
   paired = json.loads((out / 'table' / 'sweep_layouts_paired.json').read_text())
   assert 'across_layouts' in paired  # the layouts as the samples
   sweep = json.loads((out / 'table' / 'sweep_n.json').read_text())
@@ -155,3 +160,22 @@ def test_a_signal_stops_a_stage_with_its_own_time_budget_unfinished(tmp_path):
   assert not (tmp_path / 'stages.json').exists()
   assert any('stopped at' in line and 'run again' in line for line in lines)
   assert rc.finished_steps(tmp_path / 'pi1' / 'checkpoints' / 'last')
+
+
+def test_meta_low_is_what_the_meta_stage_sequences(tmp_path):
+  """`reproduce --meta-low`: the meta stage's spec sequences those stages' runs in that
+  order (the single policy named 'compound', as in the tables) and protocol.json records
+  them; an unknown, repeated or lone stage is one clear error before anything trains."""
+  tiny = presets.PRESETS['tiny']
+  run = reproduce.meta_run(tiny, tmp_path)
+  assert run.spec.low == tuple(str(tmp_path / s) for s in ('pi1', 'pi2', 'single'))
+  assert run.spec.names == ('pi1', 'pi2', 'compound')
+  pair = reproduce.meta_run(dataclasses.replace(tiny, meta_low=('pi2', 'pi1')), tmp_path)
+  assert pair.spec.low == (str(tmp_path / 'pi2'), str(tmp_path / 'pi1'))
+  assert pair.spec.names == ('pi2', 'pi1')
+  for bad in (('pi1', 'pi3'), ('pi1', 'pi1'), ('single',)):
+    with pytest.raises(ConfigError, match='meta_low'):
+      reproduce.run(str(tmp_path / 'bad'), tiny, stages=['meta'], meta_low=bad,
+                    progress=False, log=lambda _: None)
+  assert not (tmp_path / 'bad').exists()
+  assert presets.PRESETS['gpu'].protocol()['meta_low'] == ['pi1', 'pi2', 'single']

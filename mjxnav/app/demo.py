@@ -2,9 +2,10 @@
 
 1. Draws the short compound course (`course.png`).
 2. Loads the shipped policies, trained on a GPU by `mjxnav reproduce --preset gpu`
-   (docs/RESULTS.md): pi1 (brick), pi2 (dark), the meta-policy that sequences them and
-   the single policy trained on the compound layouts, none of them on this course.
-3. Trains a meta-policy over the same pi1 and pi2 here, for a fixed budget of
+   (docs/RESULTS.md): pi1 (brick), pi2 (dark), the single policy trained on the
+   compound layouts and the meta-policy that sequences the three, none of them on this
+   course.
+3. Trains a meta-policy over the same three policies here, for a fixed budget of
    meta-steps (the same policy on a slow machine as on a fast one, only later), and
    draws its learning curve (`learning_curve.png`, its training episodes: the table
    is its evaluation).
@@ -62,13 +63,14 @@ def shipped_policies() -> list[str] | None:
 
 
 def _shipped() -> tuple[list[str], int]:
-  """The shipped low-level policies and the meta-policy's N."""
-  low = shipped_policies()
-  if (low is None or not (SHIPPED_META / 'meta_env.json').exists()
+  """The low-level policies the shipped meta-policy sequences (pi1, pi2 and the single
+  policy, as paths from anywhere) and its N."""
+  if (shipped_policies() is None or not (SHIPPED_META / 'meta_env.json').exists()
       or not (SHIPPED_SINGLE / 'checkpoints').is_dir()):
     raise ConfigError(f'the shipped policies are missing from {ASSETS} (pi1, pi2, meta, single): '
                       'reinstall mjxnav, or run `mjxnav reproduce --preset gpu`')
-  return low, read_meta_spec(SHIPPED_META).n_steps
+  spec = read_meta_spec(SHIPPED_META)
+  return [evaluation.resolve_run_dir(d) for d in spec.low], spec.n_steps
 
 
 def train_here(low: list[str], n_steps: int, out_dir: Path, progress: bool = True):

@@ -20,6 +20,8 @@ from mjxnav.errors import ConfigError
 TRAIN_SEEDS = tuple(range(1000, 1064))
 VAL_SEEDS = tuple(range(900, 908))
 HELDOUT_SEEDS = tuple(range(0, 24))
+# The training stages whose policies a meta-policy can sequence.
+META_LOW_STAGES = ('pi1', 'pi2', 'single')
 
 # The learners' low-level settings on one GPU (pixels, 64x48 RGB, thousands of envs).
 LOW_LEVEL = {
@@ -53,6 +55,8 @@ class Preset(Validated):
     train_seeds, val_seeds, heldout_seeds: the three disjoint sets of layouts.
     low, meta: the learners of the low-level policies and of the meta-policy.
     low_steps, meta_steps: their budgets (env steps; meta-steps).
+    meta_low: the stages whose policies the meta-policy sequences (meta action i runs
+      the i-th): the paper's pair ('pi1', 'pi2'), or with 'single' as a third behaviour.
     n_steps: N, of training and of the headline row; sweep_n: the N sweep beside it.
     env_kwargs: the camera (and other env options) of every env.
     episodes: per held-out layout and row; n_sweep_episodes: per layout at each N;
@@ -71,6 +75,7 @@ class Preset(Validated):
   meta: DQNConfig = DQNConfig(discount_mode='smdp')
   low_steps: int = field(50_000_000, ge=1)
   meta_steps: int = field(5_000_000, ge=1)
+  meta_low: tuple[str, ...] = field(('pi1', 'pi2'), choices=META_LOW_STAGES, min_len=2)
   n_steps: int = field(2, ge=1)
   sweep_n: tuple[int, ...] = field((1, 2, 5, 10), ge=1)
   env_kwargs: tuple[tuple[str, object], ...] = ()
@@ -80,6 +85,8 @@ class Preset(Validated):
   stage_minutes: float | None = field(None, gt=0.0)
 
   def _check(self):
+    if len(set(self.meta_low)) != len(self.meta_low):
+      raise ConfigError(f'Preset.meta_low names a stage twice: {self.meta_low!r}')
     sets = {'train': set(self.train_seeds), 'val': set(self.val_seeds),
             'heldout': set(self.heldout_seeds)}
     for a, b in (('train', 'val'), ('train', 'heldout'), ('val', 'heldout')):
@@ -91,8 +98,8 @@ class Preset(Validated):
     """What the run's protocol.json records."""
     return {'preset': self.name, 'train_seeds': list(self.train_seeds),
             'val_seeds': list(self.val_seeds), 'heldout_seeds': list(self.heldout_seeds),
-            'n_steps': self.n_steps, 'low_learner': self.low.algorithm,
-            'meta_learner': self.meta.algorithm}
+            'n_steps': self.n_steps, 'meta_low': list(self.meta_low),
+            'low_learner': self.low.algorithm, 'meta_learner': self.meta.algorithm}
 
 
 def _gpu_meta(low: DQNConfig) -> DQNConfig:
@@ -110,7 +117,8 @@ PRESETS = {
         name='gpu', pi1_env='turtlebot-compound-brick', pi2_env='turtlebot-compound-dark',
         compound_env='turtlebot-compound', elementary_envs=('turtlebot-env1', 'turtlebot-env2'),
         low=LOW_LEVEL['pqn'], meta=_gpu_meta(LOW_LEVEL['pqn']),
-        low_steps=50_000_000, meta_steps=8_000_000, n_steps=2, stage_minutes=2.2),
+        low_steps=50_000_000, meta_steps=8_000_000, meta_low=('pi1', 'pi2', 'single'),
+        n_steps=2, stage_minutes=2.2),
     # Minutes on 2 CPU cores: the whole pipeline on the short compound course, at 32x24
     # (the tests; it learns little).
     'tiny': Preset(
@@ -129,7 +137,8 @@ PRESETS = {
                        discount_mode='smdp', epsilon_decay_steps=512, eval_every=10**6,
                        eval_episodes=8, checkpoint_every=256, keep_checkpoints=2,
                        save_replay=True),
-        low_steps=4096, meta_steps=1024, n_steps=2, sweep_n=(1, 2),
+        low_steps=4096, meta_steps=1024, meta_low=('pi1', 'pi2', 'single'), n_steps=2,
+        sweep_n=(1, 2),
         env_kwargs=(('width', 32), ('height', 24)), episodes=8, n_sweep_episodes=4,
         layout_batch=2),
 }

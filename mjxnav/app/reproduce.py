@@ -7,7 +7,8 @@ Stages, in order, each into its own directory of OUT:
               them) of their own elementary courses and of the compound course painted
               in their own theme (`elementary/`)
   single      one policy trained across TRAIN layouts of the compound course (same budget)
-  meta        the meta-policy sequencing pi1 and pi2 across TRAIN compound layouts, at N
+  meta        the meta-policy sequencing pi1 and pi2 (`Preset.meta_low`: or pi1, pi2 and
+              the single policy) across TRAIN compound layouts, at N
   table       on HELDOUT compound layouts: every row of the paper's table
               (`table/sweep_layouts.md`, the layouts as the samples of the paired
               intervals), and the N sweep beside it (`table/sweep_n*`)
@@ -72,8 +73,10 @@ def low_run(preset: presets.Preset, stage: str, out: Path, time_limit_min=None) 
 
 
 def meta_run(preset: presets.Preset, out: Path, time_limit_min=None) -> MetaRun:
-  """The training run of stage 'meta' (over the runs of pi1 and pi2 in `out`)."""
-  spec = MetaSpec(preset.compound_env, low=(str(out / 'pi1'), str(out / 'pi2')),
+  """The training run of stage 'meta' (over the runs of `preset.meta_low` in `out`:
+  meta action i runs the i-th; the single policy is named 'compound', as in the tables)."""
+  spec = MetaSpec(preset.compound_env, low=tuple(str(out / s) for s in preset.meta_low),
+                  names=tuple('compound' if s == 'single' else s for s in preset.meta_low),
                   n_steps=preset.n_steps,
                   env_kwargs={**_pool(preset, preset.train_seeds), 'random_start_fraction': 1.0},
                   eval_env_kwargs={'layout_pool': tuple(preset.val_seeds),
@@ -101,8 +104,9 @@ def elementary_envs(preset: presets.Preset, policy: str) -> list[str]:
 
 def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
         time_limit_min: float | None = None, stage_minutes: float | None = None,
-        learner: str | None = None, low_overrides: Sequence[str] = (),
-        meta_overrides: Sequence[str] = (), log: Callable[[str], None] = print,
+        learner: str | None = None, meta_low: Sequence[str] | None = None,
+        low_overrides: Sequence[str] = (), meta_overrides: Sequence[str] = (),
+        log: Callable[[str], None] = print,
         progress: bool = True) -> dict:
   """Runs (or resumes) the reproduction into `out_dir`; returns stages.json's record.
 
@@ -111,6 +115,8 @@ def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
   `stage_minutes`: each training stage's time budget in place of the preset's (longer
   training; the step budgets still apply). `learner`: 'dqn' or 'pqn' for every stage in
   place of the preset's (`presets.with_learner`; compare them in separate `out_dir`s).
+  `meta_low`: the stages the meta-policy sequences in place of the preset's
+  (`Preset.meta_low`, e.g. pi1 pi2 single).
   `low_overrides` / `meta_overrides`: `key=value` changes to the learner settings of
   pi1, pi2 and the single policy / of the meta-policy (`config.apply_overrides`). A
   stage resumed with other settings than it began with raises (`dqn.train`).
@@ -120,6 +126,8 @@ def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
     preset = presets.with_learner(preset, learner)
   if stage_minutes is not None:
     preset = dataclasses.replace(preset, stage_minutes=stage_minutes)
+  if meta_low is not None:
+    preset = dataclasses.replace(preset, meta_low=tuple(meta_low))
   preset = dataclasses.replace(preset, low=apply_overrides(preset.low, low_overrides),
                                meta=apply_overrides(preset.meta, meta_overrides))
   stages = list(stages or STAGES)
@@ -160,6 +168,7 @@ def run(out_dir: str, preset: str | presets.Preset = 'tiny', stages=None,
       overrides = meta_overrides if stage == 'meta' else low_overrides
       info = {'env_steps': res.env_steps, 'best': res.best, 'learner': algorithm,
               'overrides': list(overrides),
+              **({'low': list(preset.meta_low)} if stage == 'meta' else {}),
               'time_budget_min': limit, 'time_budget_reached': res.interrupted}
       if res.signalled:  # not finished, whatever its budget: the same command goes on
         log(f'{stage}: stopped at {res.env_steps:,} steps; run again to go on')

@@ -111,21 +111,34 @@ def eval_env_kwargs(spec: MetaSpec | None, env_kwargs: Mapping | None) -> dict:
   return {**trained, **dict(env_kwargs or {})}
 
 
+def single_index(low: Sequence[str], single: str | None) -> int | None:
+  """Where the single compound policy `single` is one of the low-level policies `low`
+  (a meta-policy that may also call it), its index; else None."""
+  if not single:
+    return None
+  same = Path(resolve_run_dir(single)).resolve()
+  hits = [i for i, s in enumerate(low) if Path(resolve_run_dir(s)).resolve() == same]
+  return hits[0] if hits else None
+
+
 def policy_names(env, low: Sequence[str], single: str | None = None,
                  names: Sequence[str] | None = None) -> list[str]:
   """The names `build` gives the low-level policies (for maps, legends and the rows
   'NAME alone'): `names` where given; else the robot's named policies keep theirs and
   the others are pi1, pi2... (the meta-policy's choices, in order), but a policy played
   alone (one in `low`) keeps its run directory's name; the single compound policy is
-  'compound'."""
+  'compound' (also where it is one of `low`)."""
   named = baselines.named_policies(env)
+  shared = single_index(low, single)
   if names:
     own = list(names)
   elif len(low) == 1 and low[0] not in named:
     own = [Path(low[0]).name or 'pi1']
   else:
     own = [s if s in named else f'pi{i + 1}' for i, s in enumerate(low)]
-  return own + (['compound'] if single else [])
+  if shared is not None and not names:
+    own[shared] = 'compound'
+  return own + (['compound'] if single and shared is None else [])
 
 
 def learned_selector(meta_dir: str, meta: MetaEnv, num_low: int):
@@ -149,14 +162,18 @@ def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
   policies (`others`: row name -> train-meta run directory), the env's hand-crafted switchers
   (`baselines.handcrafted_selectors`), the single compound policy (`single`) and each
   low-level policy alone; only those named in `policies` (short names,
-  `rows.short_name`) when given.
+  `rows.short_name`) when given. A `single` that is also one of `low` (a meta-policy
+  over pi1, pi2 and the single policy) is loaded once: its row is the single policy's,
+  with no 'NAME alone' row.
 
   Returns (meta_env, selectors dict, policy_names).
   """
   low = list(low)
+  shared = single_index(low, single)
+  extra = [single] if single and shared is None else []
   own = tuple(names) if names else tuple(f'pi{i + 1}' for i in range(len(low)))
-  spec = MetaSpec(env=env_name, low=tuple(low + ([single] if single else [])), n_steps=n_steps,
-                  names=own + (('compound',) if single else ()), env_kwargs=dict(env_kwargs or {}))
+  spec = MetaSpec(env=env_name, low=tuple(low + extra), n_steps=n_steps,
+                  names=own + (('compound',) if extra else ()), env_kwargs=dict(env_kwargs or {}))
   meta = build_meta_env(spec, trace_obs=trace_obs, trace_info=trace_info)
   names = policy_names(meta.env, low, single, names)
   selectors = {}
@@ -166,7 +183,8 @@ def build(env_name: str, low: Sequence[str], n_steps: int, meta_dir: str | None,
     selectors[row] = learned_selector(other, meta, len(low))
   selectors.update(baselines.handcrafted_selectors(meta.env, low, n_steps, table))
   if single:
-    selectors[SINGLE] = baselines.constant_selector(len(low))
+    selectors[SINGLE] = baselines.constant_selector(len(low) if shared is None else shared)
   for i, n in enumerate(names[:len(low)]):
-    selectors[f'{n} alone'] = baselines.constant_selector(i)
+    if i != shared:
+      selectors[f'{n} alone'] = baselines.constant_selector(i)
   return meta, keep_policies(selectors, policies), names
