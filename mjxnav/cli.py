@@ -533,8 +533,8 @@ def build_parser() -> argparse.ArgumentParser:
                       "paper's double dueling DQN at its GPU settings, for the side-by-side "
                       'comparison (give it its own --out)')
   s.add_argument('--meta-low', nargs='+', choices=('pi1', 'pi2', 'single'), metavar='STAGE',
-                 help='the policies the meta-policy sequences, in action order (default: '
-                      'pi1 pi2; e.g. pi1 pi2 single: the single policy as a third behaviour)')
+                 help="the policies the meta-policy sequences, in action order (default: the "
+                      "preset's, pi1 pi2 single; pi1 pi2 is the paper's pair)")
   s.add_argument('--set', metavar='KEY=VALUE', action='append', default=[],
                  help='a learner setting of pi1, pi2 and the single policy (DQNConfig '
                       'field), e.g. --set compute_dtype=bfloat16; repeatable')
