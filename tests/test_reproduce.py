@@ -164,8 +164,9 @@ def test_a_signal_stops_a_stage_with_its_own_time_budget_unfinished(tmp_path):
 
 def test_meta_low_is_what_the_meta_stage_sequences(tmp_path):
   """`reproduce --meta-low`: the meta stage's spec sequences those stages' runs in that
-  order (the single policy named 'compound', as in the tables) and protocol.json records
-  them; an unknown, repeated or lone stage is one clear error before anything trains."""
+  order (the single policy named 'compound', as in the tables) and the preset's protocol
+  (protocol.json's record) holds them; an unknown, repeated or lone stage is one clear
+  error before anything is written."""
   tiny = presets.PRESETS['tiny']
   run = reproduce.meta_run(tiny, tmp_path)
   assert run.spec.low == tuple(str(tmp_path / s) for s in ('pi1', 'pi2', 'single'))
